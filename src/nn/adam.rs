@@ -1,0 +1,84 @@
+//! Adam optimiser with bias correction (PyTorch `torch.optim.Adam`, no weight decay).
+
+use faer::Mat;
+
+use super::param::Param;
+
+/// Adam state for one fixed list of parameters (order must stay the same between steps).
+#[derive(Clone, Debug)]
+pub struct Adam {
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    t: u64,
+    m: Vec<Mat<f32>>,
+    v: Vec<Mat<f32>>,
+}
+
+impl Adam {
+    /// Adam with PyTorch defaults β = (0.9, 0.999), ε = 1e-8.
+    pub fn new(lr: f32) -> Self {
+        Self {
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            t: 0,
+            m: Vec::new(),
+            v: Vec::new(),
+        }
+    }
+
+    /// Number of steps taken so far.
+    pub fn steps(&self) -> u64 {
+        self.t
+    }
+
+    /// One update of every parameter from its accumulated gradient:
+    /// `m ← β₁m + (1−β₁)g`, `v ← β₂v + (1−β₂)g²`,
+    /// `p ← p − lr/(1−β₁ᵗ) · m / (√v/√(1−β₂ᵗ) + ε)`. Gradients are left untouched.
+    pub fn step(&mut self, params: &mut [&mut Param]) {
+        if self.m.is_empty() {
+            self.m = params
+                .iter()
+                .map(|p| Mat::zeros(p.value.nrows(), p.value.ncols()))
+                .collect();
+            self.v = self.m.clone();
+        }
+        assert_eq!(
+            self.m.len(),
+            params.len(),
+            "Adam::step: parameter list changed"
+        );
+        self.t += 1;
+        let t = self.t as i32;
+        let bc1 = 1.0 - self.beta1.powi(t);
+        let bc2_sqrt = (1.0 - self.beta2.powi(t)).sqrt();
+        let step_size = self.lr / bc1;
+        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
+        for ((p, m), v) in params
+            .iter_mut()
+            .zip(self.m.iter_mut())
+            .zip(self.v.iter_mut())
+        {
+            assert_eq!(
+                p.value.shape(),
+                m.shape(),
+                "Adam::step: parameter shape changed"
+            );
+            for j in 0..p.value.ncols() {
+                let g = p.grad.col_as_slice(j);
+                let mj = m.col_as_slice_mut(j);
+                let vj = v.col_as_slice_mut(j);
+                let pj = p.value.col_as_slice_mut(j);
+                for i in 0..g.len() {
+                    let gi = g[i];
+                    mj[i] = b1 * mj[i] + (1.0 - b1) * gi;
+                    vj[i] = b2 * vj[i] + (1.0 - b2) * gi * gi;
+                    pj[i] -= step_size * mj[i] / (vj[i].sqrt() / bc2_sqrt + eps);
+                }
+            }
+        }
+    }
+}
