@@ -1,0 +1,5 @@
+//! Command-line wiring: each subcommand's handler lives in its own file and only wires
+//! library calls together (no logic of its own).
+
+pub mod anatomy;
+pub mod bench_nn;

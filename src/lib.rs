@@ -1,0 +1,15 @@
+//! mtnav — autonomous guidewire + catheter navigation for mechanical thrombectomy.
+//!
+//! Reproduces Robertshaw, Karstensen, Jackson et al. (IJCARS 2024) end to end. Data flows one
+//! way (see DESIGN notes in the README):
+//!
+//! `anatomy` → `lumen` → `sim` → `env` → (`record` | `rl` | `irl`) → `report`.
+//!
+//! Units everywhere: millimetres, seconds, radians (degrees only at the user interface).
+
+pub mod anatomy;
+pub mod fluoro;
+pub mod lumen;
+pub mod nn;
+pub mod plot;
+pub mod rl;
