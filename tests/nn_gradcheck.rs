@@ -253,3 +253,27 @@ fn stack_batch_first_layout() {
     assert_eq!(col, vec![1.0, 10.0, 2.0, 20.0, 3.0, 30.0]);
     assert_eq!(m, vec![1.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
 }
+
+#[test]
+fn fastmath_accuracy() {
+    use mtnav::nn::fastmath;
+    let mut worst = (0.0f64, 0.0f64, 0.0f64);
+    let mut x = -30.0f32;
+    while x < 30.0 {
+        let e = fastmath::exp(x) as f64;
+        let er = ((e - (x as f64).exp()) / (x as f64).exp()).abs();
+        let t = (fastmath::tanh(x) as f64 - (x as f64).tanh()).abs();
+        let s = (fastmath::sigmoid(x) as f64 - 1.0 / (1.0 + (-(x as f64)).exp())).abs();
+        worst = (worst.0.max(er), worst.1.max(t), worst.2.max(s));
+        x += 0.00731;
+    }
+    assert!(worst.0 < 5e-7, "exp rel err {}", worst.0);
+    assert!(worst.1 < 5e-7, "tanh abs err {}", worst.1);
+    assert!(worst.2 < 5e-7, "sigmoid abs err {}", worst.2);
+    assert_eq!(fastmath::tanh(100.0), 1.0);
+    assert_eq!(fastmath::tanh(-100.0), -1.0);
+    assert_eq!(
+        fastmath::sigmoid(-200.0),
+        fastmath::sigmoid(-200.0).max(0.0)
+    );
+}

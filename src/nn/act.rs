@@ -2,7 +2,7 @@
 
 use faer::{Mat, MatRef};
 
-use super::ops;
+use super::{fastmath, ops};
 
 /// Activation applied after a dense layer.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -20,9 +20,8 @@ impl Activation {
             Activation::Identity => {}
             Activation::Relu => {
                 for j in 0..y.ncols() {
-                    for v in y.col_as_slice_mut(j) {
-                        *v = v.max(0.0);
-                    }
+                    let c = y.col_as_slice_mut(j);
+                    fastmath::dispatch(|| c.iter_mut().for_each(|v| *v = v.max(0.0)));
                 }
             }
             Activation::Tanh => {
@@ -51,11 +50,12 @@ impl Activation {
             Activation::Relu => {
                 for j in 0..g.ncols() {
                     let yc = ops::col(y, j);
-                    for (gv, &yv) in g.col_as_slice_mut(j).iter_mut().zip(yc) {
-                        if yv <= 0.0 {
-                            *gv = 0.0;
+                    let gc = g.col_as_slice_mut(j);
+                    fastmath::dispatch(|| {
+                        for (gv, &yv) in gc.iter_mut().zip(yc) {
+                            *gv = if yv > 0.0 { *gv } else { 0.0 };
                         }
-                    }
+                    });
                 }
             }
             Activation::Tanh => {

@@ -2,6 +2,7 @@
 
 use faer::Mat;
 
+use super::fastmath;
 use super::param::Param;
 
 /// Adam state for one fixed list of parameters (order must stay the same between steps).
@@ -72,12 +73,18 @@ impl Adam {
                 let mj = m.col_as_slice_mut(j);
                 let vj = v.col_as_slice_mut(j);
                 let pj = p.value.col_as_slice_mut(j);
-                for i in 0..g.len() {
-                    let gi = g[i];
-                    mj[i] = b1 * mj[i] + (1.0 - b1) * gi;
-                    vj[i] = b2 * vj[i] + (1.0 - b2) * gi * gi;
-                    pj[i] -= step_size * mj[i] / (vj[i].sqrt() / bc2_sqrt + eps);
-                }
+                let inv_bc2 = 1.0 / bc2_sqrt;
+                fastmath::dispatch(|| {
+                    for (((pv, mv), vv), &gi) in
+                        pj.iter_mut().zip(mj.iter_mut()).zip(vj.iter_mut()).zip(g)
+                    {
+                        let m_new = b1 * *mv + (1.0 - b1) * gi;
+                        let v_new = b2 * *vv + (1.0 - b2) * gi * gi;
+                        *mv = m_new;
+                        *vv = v_new;
+                        *pv -= step_size * m_new / (v_new.sqrt() * inv_bc2 + eps);
+                    }
+                });
             }
         }
     }

@@ -11,13 +11,9 @@
 use faer::{Mat, MatRef};
 use rand::Rng;
 
+use super::fastmath;
 use super::ops::{self, ensure_shape, mm};
 use super::param::{Module, Param};
-
-#[inline]
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
-}
 
 /// LSTM layer. Parameters (PyTorch names and shapes): `weight_ih_l0` `[4H, D]`,
 /// `weight_hh_l0` `[4H, H]`, `bias_ih_l0` `[4H]`, `bias_hh_l0` `[4H]` (stored transposed,
@@ -50,6 +46,9 @@ struct Cache {
     dh: Mat<f32>,
     dc: Mat<f32>,
     dx: Mat<f32>,
+    zeros: Vec<f32>,
+    tmp_dh: Vec<f32>,
+    tmp_dc: Vec<f32>,
 }
 
 impl Default for Cache {
@@ -68,6 +67,9 @@ impl Default for Cache {
             dh: z(),
             dc: z(),
             dx: z(),
+            zeros: Vec::new(),
+            tmp_dh: Vec::new(),
+            tmp_dc: Vec::new(),
         }
     }
 }
@@ -177,8 +179,12 @@ impl Lstm {
                 .iter_mut()
                 .for_each(|v| *v += bj);
         }
+        if c.zeros.len() != batch {
+            c.zeros = vec![0.0; batch];
+        }
         for t in 0..steps {
             let r0 = t * batch;
+            let blk = r0..r0 + batch;
             if t > 0 {
                 let hp = c.h.as_ref().subrows(r0 - batch, batch);
                 mm(
@@ -188,32 +194,47 @@ impl Lstm {
                     self.w_hh.value.as_ref(),
                 );
             }
-            let m = &c.mask[r0..r0 + batch];
-            for j in 0..h {
-                for b in 0..batch {
-                    let r = r0 + b;
-                    let gi = sigmoid(c.gates[(r, j)]);
-                    let gf = sigmoid(c.gates[(r, h + j)]);
-                    let gg = c.gates[(r, 2 * h + j)].tanh();
-                    let go = sigmoid(c.gates[(r, 3 * h + j)]);
-                    c.gates[(r, j)] = gi;
-                    c.gates[(r, h + j)] = gf;
-                    c.gates[(r, 2 * h + j)] = gg;
-                    c.gates[(r, 3 * h + j)] = go;
-                    let (cp, hp) = if t > 0 {
-                        (c.c[(r - batch, j)], c.h[(r - batch, j)])
-                    } else {
-                        (0.0, 0.0)
-                    };
-                    let ct = gf * cp + gi * gg;
-                    let tct = ct.tanh();
-                    let ht = go * tct;
-                    let mk = m[b];
-                    c.tc[(r, j)] = tct;
-                    c.c[(r, j)] = mk * ct + (1.0 - mk) * cp;
-                    c.h[(r, j)] = mk * ht + (1.0 - mk) * hp;
-                    c.y[(r, j)] = mk * ht;
+            for j in 0..4 * h {
+                let col = &mut c.gates.col_as_slice_mut(j)[blk.clone()];
+                if (2 * h..3 * h).contains(&j) {
+                    fastmath::dispatch(|| fastmath::tanh_slice(col))
+                } else {
+                    fastmath::dispatch(|| fastmath::sigmoid_slice(col))
                 }
+            }
+            let m = &c.mask[blk.clone()];
+            for j in 0..h {
+                let gi = &c.gates.col_as_slice(j)[blk.clone()];
+                let gf = &c.gates.col_as_slice(h + j)[blk.clone()];
+                let gg = &c.gates.col_as_slice(2 * h + j)[blk.clone()];
+                let go = &c.gates.col_as_slice(3 * h + j)[blk.clone()];
+                let (cprev, ccur) = c.c.col_as_slice_mut(j).split_at_mut(r0);
+                let cp = if t > 0 {
+                    &cprev[r0 - batch..]
+                } else {
+                    &c.zeros[..]
+                };
+                let (hprev, hcur) = c.h.col_as_slice_mut(j).split_at_mut(r0);
+                let hp = if t > 0 {
+                    &hprev[r0 - batch..]
+                } else {
+                    &c.zeros[..]
+                };
+                let tc = &mut c.tc.col_as_slice_mut(j)[blk.clone()];
+                let y = &mut c.y.col_as_slice_mut(j)[blk.clone()];
+                let (ccur, hcur) = (&mut ccur[..batch], &mut hcur[..batch]);
+                fastmath::dispatch(|| {
+                    for b in 0..batch {
+                        let ct = gf[b] * cp[b] + gi[b] * gg[b];
+                        let tct = fastmath::tanh(ct);
+                        let ht = go[b] * tct;
+                        let mk = m[b];
+                        tc[b] = tct;
+                        ccur[b] = mk * ct + (1.0 - mk) * cp[b];
+                        hcur[b] = mk * ht + (1.0 - mk) * hp[b];
+                        y[b] = mk * ht;
+                    }
+                });
             }
         }
         self.cache.y.as_ref()
@@ -245,29 +266,51 @@ impl Lstm {
         ensure_shape(&mut c.dc, batch, h);
         c.dh.fill(0.0);
         c.dc.fill(0.0);
+        c.tmp_dh.resize(batch, 0.0);
+        c.tmp_dc.resize(batch, 0.0);
         for t in (0..steps).rev() {
             let r0 = t * batch;
+            let blk = r0..r0 + batch;
+            let m = &c.mask[blk.clone()];
             for j in 0..h {
-                for b in 0..batch {
-                    let r = r0 + b;
-                    let mk = c.mask[r];
-                    let gi = c.gates[(r, j)];
-                    let gf = c.gates[(r, h + j)];
-                    let gg = c.gates[(r, 2 * h + j)];
-                    let go = c.gates[(r, 3 * h + j)];
-                    let tct = c.tc[(r, j)];
-                    let cp = if t > 0 { c.c[(r - batch, j)] } else { 0.0 };
-                    let dht = c.dh[(b, j)];
-                    let dct = c.dc[(b, j)];
-                    let dh_new = mk * (dht + dy[(r, j)]);
-                    let dc_new = mk * dct + dh_new * go * (1.0 - tct * tct);
-                    c.dz[(r, j)] = dc_new * gg * gi * (1.0 - gi);
-                    c.dz[(r, h + j)] = dc_new * cp * gf * (1.0 - gf);
-                    c.dz[(r, 2 * h + j)] = dc_new * gi * (1.0 - gg * gg);
-                    c.dz[(r, 3 * h + j)] = dh_new * tct * go * (1.0 - go);
-                    c.dc[(b, j)] = (1.0 - mk) * dct + dc_new * gf;
-                    c.dh[(b, j)] = (1.0 - mk) * dht;
-                }
+                let gi = &c.gates.col_as_slice(j)[blk.clone()];
+                let gf = &c.gates.col_as_slice(h + j)[blk.clone()];
+                let gg = &c.gates.col_as_slice(2 * h + j)[blk.clone()];
+                let go = &c.gates.col_as_slice(3 * h + j)[blk.clone()];
+                let tc = &c.tc.col_as_slice(j)[blk.clone()];
+                let cp = if t > 0 {
+                    &c.c.col_as_slice(j)[r0 - batch..r0]
+                } else {
+                    &c.zeros[..]
+                };
+                let dyc = &ops::col(dy, j)[blk.clone()];
+                let dh = c.dh.col_as_slice_mut(j);
+                let dc = c.dc.col_as_slice_mut(j);
+                let (dhn, dcn) = (&mut c.tmp_dh[..], &mut c.tmp_dc[..]);
+                let (dzi, rest) = c.dz.as_mut().split_at_col_mut(h + j);
+                let (dzf, rest) = rest.split_at_col_mut(h);
+                let (dzg, dzo) = rest.split_at_col_mut(h);
+                let dzi = &mut ops::col_mut(dzi, j)[blk.clone()];
+                let dzf = &mut ops::col_mut(dzf, 0)[blk.clone()];
+                let dzg = &mut ops::col_mut(dzg, 0)[blk.clone()];
+                let dzo = &mut ops::col_mut(dzo, 0)[blk.clone()];
+                fastmath::dispatch(|| {
+                    for b in 0..batch {
+                        let mk = m[b];
+                        let dh_new = mk * (dh[b] + dyc[b]);
+                        let dc_new = mk * dc[b] + dh_new * go[b] * (1.0 - tc[b] * tc[b]);
+                        dhn[b] = dh_new;
+                        dcn[b] = dc_new;
+                        dc[b] = (1.0 - mk) * dc[b] + dc_new * gf[b];
+                        dh[b] = (1.0 - mk) * dh[b];
+                    }
+                    for b in 0..batch {
+                        dzi[b] = dcn[b] * gg[b] * gi[b] * (1.0 - gi[b]);
+                        dzf[b] = dcn[b] * cp[b] * gf[b] * (1.0 - gf[b]);
+                        dzg[b] = dcn[b] * gi[b] * (1.0 - gg[b] * gg[b]);
+                        dzo[b] = dhn[b] * tc[b] * go[b] * (1.0 - go[b]);
+                    }
+                });
             }
             if t > 0 {
                 let dzt = c.dz.as_ref().subrows(r0, batch);
@@ -322,13 +365,13 @@ impl Lstm {
             *z = s;
         }
         for j in 0..h {
-            let gi = sigmoid(state.z[j]);
-            let gf = sigmoid(state.z[h + j]);
-            let gg = state.z[2 * h + j].tanh();
-            let go = sigmoid(state.z[3 * h + j]);
+            let gi = fastmath::sigmoid(state.z[j]);
+            let gf = fastmath::sigmoid(state.z[h + j]);
+            let gg = fastmath::tanh(state.z[2 * h + j]);
+            let go = fastmath::sigmoid(state.z[3 * h + j]);
             let ct = gf * state.c[j] + gi * gg;
             state.c[j] = ct;
-            state.h[j] = go * ct.tanh();
+            state.h[j] = go * fastmath::tanh(ct);
         }
     }
 }

@@ -96,6 +96,11 @@ impl Mlp {
         self.output()
     }
 
+    /// Input of the last forward pass `[B, in]`.
+    pub fn input(&self) -> MatRef<'_, f32> {
+        self.acts[0].as_ref()
+    }
+
     /// Output of the last forward pass `[B, out]`.
     pub fn output(&self) -> MatRef<'_, f32> {
         self.acts[self.layers.len()].as_ref()

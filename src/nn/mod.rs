@@ -16,6 +16,7 @@ pub mod act;
 pub mod adam;
 pub mod dense;
 pub mod error;
+pub mod fastmath;
 pub mod io;
 pub mod lstm;
 pub mod mlp;

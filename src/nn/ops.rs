@@ -26,9 +26,8 @@ pub fn add_row_bias(y: &mut Mat<f32>, bias: &Mat<f32>) {
     let b = bias.col_as_slice(0);
     for j in 0..y.ncols() {
         let bj = b[j];
-        for v in y.col_as_slice_mut(j) {
-            *v += bj;
-        }
+        let c = y.col_as_slice_mut(j);
+        super::fastmath::dispatch(|| c.iter_mut().for_each(|v| *v += bj));
     }
 }
 
@@ -36,13 +35,22 @@ pub fn add_row_bias(y: &mut Mat<f32>, bias: &Mat<f32>) {
 pub fn add_col_sums(acc: &mut Mat<f32>, g: MatRef<'_, f32>) {
     let out = acc.col_as_slice_mut(0);
     for (j, o) in out.iter_mut().enumerate().take(g.ncols()) {
-        let col = g.col(j);
-        let mut s = 0.0f32;
-        for i in 0..g.nrows() {
-            s += col[i];
-        }
-        *o += s;
+        let c = col(g, j);
+        *o += super::fastmath::dispatch(|| sum_slice(c));
     }
+}
+
+/// Sum of a slice with 8 independent accumulators (vectorises; f32).
+pub fn sum_slice(x: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let chunks = x.chunks_exact(8);
+    let rem = chunks.remainder();
+    for c in chunks {
+        for k in 0..8 {
+            acc[k] += c[k];
+        }
+    }
+    acc.iter().sum::<f32>() + rem.iter().sum::<f32>()
 }
 
 /// Column `j` of a column-major view as a slice (views built from a `Mat` by `subrows` /

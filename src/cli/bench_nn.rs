@@ -1,0 +1,43 @@
+//! `mtnav bench nn`: SAC update and training-loop throughput (owned by the nn/rl work).
+
+use std::path::Path;
+
+use anyhow::Context;
+use mtnav::rl::SacConfig;
+
+/// SAC config whose defaults the benchmark uses (network sizes are fixed by the benchmark).
+pub const SAC_CONFIG: &str = "configs/sac.toml";
+
+/// Runs the nn/SAC benchmark and prints its figures (`--json`: one object with keys
+/// `sac_update_us`, `sac_lstm_update_us`, `train_steps_per_second`, `cores`, `lstm_setting`).
+pub fn run(json: bool) -> anyhow::Result<()> {
+    let path = Path::new(SAC_CONFIG);
+    let cfg = if path.exists() {
+        SacConfig::load(path).with_context(|| format!("loading {SAC_CONFIG}"))?
+    } else {
+        SacConfig::default()
+    };
+    if cfg!(debug_assertions) && !json {
+        eprintln!("warning: debug build; run `cargo run --release -- bench nn` for real figures");
+    }
+    let r = mtnav::rl::bench::run(&cfg);
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!(
+            "SAC update, MLP [256, 256], batch 256:   {:>9.0} µs",
+            r.sac_update_us
+        );
+        println!("SAC update, {}:", r.lstm_setting);
+        println!(
+            "                                          {:>9.0} µs",
+            r.sac_lstm_update_us
+        );
+        println!(
+            "Pendulum training loop (MLP, UTD 1):      {:>9.0} steps/s",
+            r.train_steps_per_second
+        );
+        println!("(single thread; machine has {} logical cores)", r.cores);
+    }
+    Ok(())
+}

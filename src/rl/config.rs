@@ -1,0 +1,181 @@
+//! All SAC hyperparameters in one struct, loaded from TOML (`configs/sac.toml`).
+//!
+//! Every field has a serde default (so a TOML may set only what it changes) and unknown keys
+//! are rejected with an error naming the file.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::error::RlError;
+
+/// Observation embedder in front of the critics and the policy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EmbedderKind {
+    /// No recurrence: identity (`embedder_size = 0`) or one dense ReLU layer of that width.
+    Mlp,
+    /// One LSTM layer of `embedder_size` units over the observation history (the paper's).
+    Lstm,
+}
+
+/// SAC hyperparameters. Defaults = the Pendulum-v1 verification setting (rl-baselines3-zoo's
+/// SAC Pendulum-v1 values: lr 1e-3, batch 256, γ 0.99, τ 0.005, auto entropy, [256, 256]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    /// Seed for network initialisation, update noise, exploration and episode resets.
+    pub seed: u64,
+    /// Environment (exploration) steps of a training run.
+    pub total_steps: u64,
+    /// Steps with uniformly random actions before the first update.
+    pub heatup_steps: u64,
+    /// Replay capacity in transitions (whole oldest episodes are evicted).
+    pub buffer_size: usize,
+    /// Sequences per update (each contributes `seq_len` trained transitions).
+    pub batch_size: usize,
+    /// Trained transitions per sampled sequence (1 = ordinary transition sampling).
+    pub seq_len: usize,
+    /// Observations before the trained window that only warm up the LSTM state.
+    pub burn_in: usize,
+    /// Gradient updates per environment step (update-to-data ratio).
+    pub update_to_data: f64,
+    /// Discount factor γ.
+    pub gamma: f32,
+    /// Polyak coefficient τ of the target critics (and target embedder).
+    pub tau: f32,
+    /// Adam learning rate of the critics and the embedder.
+    pub q_lr: f32,
+    /// Adam learning rate of the policy.
+    pub policy_lr: f32,
+    /// Adam learning rate of log α.
+    pub alpha_lr: f32,
+    /// Initial entropy coefficient α.
+    pub init_alpha: f32,
+    /// Target entropy; `None` = −dim(A).
+    pub target_entropy: Option<f32>,
+    /// Hidden widths of each critic and of the policy head.
+    pub hidden: Vec<usize>,
+    /// Observation embedder kind.
+    pub embedder: EmbedderKind,
+    /// LSTM hidden size, or the dense embedder width (0 = identity) for `mlp`.
+    pub embedder_size: usize,
+    /// Clamp of the policy's log standard deviation.
+    pub log_std_min: f32,
+    pub log_std_max: f32,
+    /// Global gradient-norm clip for each optimiser step (0 = off).
+    pub grad_clip: f32,
+    /// Environment steps between evaluations / progress callbacks.
+    pub eval_every: u64,
+    /// Deterministic evaluation episodes per evaluation.
+    pub eval_episodes: usize,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            total_steps: 20_000,
+            heatup_steps: 1_000,
+            buffer_size: 1_000_000,
+            batch_size: 256,
+            seq_len: 1,
+            burn_in: 0,
+            update_to_data: 1.0,
+            gamma: 0.99,
+            tau: 0.005,
+            q_lr: 1e-3,
+            policy_lr: 1e-3,
+            alpha_lr: 1e-3,
+            init_alpha: 1.0,
+            target_entropy: None,
+            hidden: vec![256, 256],
+            embedder: EmbedderKind::Mlp,
+            embedder_size: 0,
+            log_std_min: -20.0,
+            log_std_max: 2.0,
+            grad_clip: 0.0,
+            eval_every: 2_000,
+            eval_episodes: 10,
+        }
+    }
+}
+
+impl SacConfig {
+    /// Parses a TOML string; `path` is only used in error messages.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, RlError> {
+        let cfg: SacConfig = toml::from_str(text).map_err(|e| RlError::Config {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        })?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    /// Loads and validates a TOML config file.
+    pub fn load(path: &Path) -> Result<Self, RlError> {
+        let text = std::fs::read_to_string(path).map_err(|source| RlError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Checks value ranges; errors name the file and the field.
+    pub fn validate(&self, path: &Path) -> Result<(), RlError> {
+        let bad = |field: &str, why: &str| {
+            Err(RlError::Config {
+                path: path.to_path_buf(),
+                msg: format!("field `{field}`: {why}"),
+            })
+        };
+        if self.batch_size == 0 {
+            return bad("batch_size", "must be > 0");
+        }
+        if self.seq_len == 0 {
+            return bad("seq_len", "must be > 0");
+        }
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return bad("gamma", "must be in [0, 1]");
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad("tau", "must be in (0, 1]");
+        }
+        if !(self.update_to_data >= 0.0 && self.update_to_data.is_finite()) {
+            return bad("update_to_data", "must be a finite number >= 0");
+        }
+        for (f, v) in [
+            ("q_lr", self.q_lr),
+            ("policy_lr", self.policy_lr),
+            ("alpha_lr", self.alpha_lr),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return bad(f, "must be > 0");
+            }
+        }
+        if !(self.init_alpha > 0.0) {
+            return bad("init_alpha", "must be > 0");
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad("hidden", "needs at least one layer, all widths > 0");
+        }
+        if self.embedder == EmbedderKind::Lstm && self.embedder_size == 0 {
+            return bad("embedder_size", "must be > 0 for the lstm embedder");
+        }
+        if self.log_std_min >= self.log_std_max {
+            return bad("log_std_min", "must be < log_std_max");
+        }
+        if self.grad_clip < 0.0 {
+            return bad("grad_clip", "must be >= 0");
+        }
+        if self.buffer_size < self.batch_size {
+            return bad("buffer_size", "must be >= batch_size");
+        }
+        Ok(())
+    }
+
+    /// Trained transitions per update (`batch_size · seq_len`).
+    pub fn transitions_per_update(&self) -> usize {
+        self.batch_size * self.seq_len
+    }
+}

@@ -1,0 +1,257 @@
+//! Episode replay buffer with fixed-window sequence sampling.
+//!
+//! **Choice (for CPU speed): fixed windows with burn-in, not whole episodes.** A sample is a
+//! window of one episode: `burn_in` observations that only warm up the LSTM state from zero,
+//! then `seq_len` trained transitions, plus the observation after the last one (for the
+//! target). One LSTM pass over `burn_in + seq_len + 1` steps gives the embedding of every
+//! current and next observation of the window. The heads then see `batch_size · seq_len`
+//! transitions per update, the same row count as flat SAC at the same transition batch, so an
+//! LSTM update costs little more than an MLP one; whole 200–400-step episodes would multiply
+//! head cost by the episode length. Window start `t0` (first trained transition) is uniform
+//! over all stored transitions; positions before the episode start and after its end are
+//! masked (zero input, state carried, zero loss weight). With `seq_len = 1, burn_in = 0` this is
+//! ordinary uniform transition sampling.
+
+use std::collections::VecDeque;
+
+use faer::Mat;
+use rand::Rng;
+
+use crate::nn::ops::ensure_shape;
+
+#[derive(Clone, Debug)]
+struct Episode {
+    /// Global index of the episode's first transition.
+    start: u64,
+    /// `(n + 1) · obs_dim` observations (o₀ … oₙ).
+    obs: Vec<f32>,
+    /// `n · act_dim` actions.
+    act: Vec<f32>,
+    /// `n` rewards.
+    rew: Vec<f32>,
+    /// Whether oₙ is terminal (no bootstrapping).
+    terminated: bool,
+    /// Still receiving transitions.
+    open: bool,
+}
+
+impl Episode {
+    fn len(&self, act_dim: usize) -> usize {
+        self.act.len() / act_dim
+    }
+}
+
+/// A sampled batch of windows, time-major stacked (row `p·B + b` = position `p` of window `b`).
+#[derive(Clone, Debug)]
+pub struct SeqBatch {
+    /// Number of windows B.
+    pub batch: usize,
+    /// Trained transitions per window K.
+    pub seq_len: usize,
+    /// Burn-in observations per window.
+    pub burn_in: usize,
+    /// Observations `[(burn_in + K + 1)·B, obs_dim]`; position `burn_in + k` is the current
+    /// observation of trained transition `k`, `burn_in + k + 1` its next observation.
+    pub obs: Mat<f32>,
+    /// 1.0 where `obs` holds a real observation, 0.0 for padding; `(burn_in + K + 1)·B`.
+    pub obs_mask: Vec<f32>,
+    /// Actions of the trained transitions `[K·B, act_dim]` (row `k·B + b`).
+    pub act: Mat<f32>,
+    /// Rewards `K·B`.
+    pub rew: Vec<f32>,
+    /// 1.0 if the transition ends in a terminal state, `K·B`.
+    pub done: Vec<f32>,
+    /// Loss weight: 1.0 for a real transition, 0.0 for padding, `K·B`.
+    pub weight: Vec<f32>,
+}
+
+impl SeqBatch {
+    /// An empty batch (buffers grow on first [`EpisodeReplay::sample`]).
+    pub fn new() -> Self {
+        Self {
+            batch: 0,
+            seq_len: 0,
+            burn_in: 0,
+            obs: Mat::zeros(0, 0),
+            obs_mask: Vec::new(),
+            act: Mat::zeros(0, 0),
+            rew: Vec::new(),
+            done: Vec::new(),
+            weight: Vec::new(),
+        }
+    }
+
+    /// Number of observation positions per window.
+    pub fn window(&self) -> usize {
+        self.burn_in + self.seq_len + 1
+    }
+}
+
+impl Default for SeqBatch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Replay of whole episodes (FIFO by episode) with a capacity in transitions.
+#[derive(Clone, Debug)]
+pub struct EpisodeReplay {
+    obs_dim: usize,
+    act_dim: usize,
+    capacity: usize,
+    episodes: VecDeque<Episode>,
+    transitions: usize,
+    next_global: u64,
+}
+
+impl EpisodeReplay {
+    /// Empty buffer for `capacity` transitions.
+    pub fn new(obs_dim: usize, act_dim: usize, capacity: usize) -> Self {
+        Self {
+            obs_dim,
+            act_dim,
+            capacity,
+            episodes: VecDeque::new(),
+            transitions: 0,
+            next_global: 0,
+        }
+    }
+
+    /// Stored transitions.
+    pub fn len(&self) -> usize {
+        self.transitions
+    }
+
+    /// True if no transition is stored.
+    pub fn is_empty(&self) -> bool {
+        self.transitions == 0
+    }
+
+    /// Stored episodes (including the open one).
+    pub fn num_episodes(&self) -> usize {
+        self.episodes.len()
+    }
+
+    /// Opens a new episode with its first observation (closes any open one as truncated).
+    pub fn start_episode(&mut self, obs0: &[f32]) {
+        assert_eq!(obs0.len(), self.obs_dim, "EpisodeReplay: observation width");
+        if let Some(last) = self.episodes.back_mut() {
+            last.open = false;
+        }
+        // Drop an empty trailing episode (reset without steps).
+        if self.episodes.back().is_some_and(|e| e.act.is_empty()) {
+            self.episodes.pop_back();
+        }
+        self.episodes.push_back(Episode {
+            start: self.next_global,
+            obs: obs0.to_vec(),
+            act: Vec::new(),
+            rew: Vec::new(),
+            terminated: false,
+            open: true,
+        });
+    }
+
+    /// Appends a transition to the open episode; closes it if `terminated || truncated`.
+    pub fn push(
+        &mut self,
+        action: &[f32],
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+        truncated: bool,
+    ) {
+        assert_eq!(action.len(), self.act_dim, "EpisodeReplay: action width");
+        assert_eq!(
+            next_obs.len(),
+            self.obs_dim,
+            "EpisodeReplay: observation width"
+        );
+        let ep = self
+            .episodes
+            .back_mut()
+            .filter(|e| e.open)
+            .expect("EpisodeReplay::push without start_episode");
+        ep.act.extend_from_slice(action);
+        ep.rew.push(reward);
+        ep.obs.extend_from_slice(next_obs);
+        ep.terminated = terminated;
+        if terminated || truncated {
+            ep.open = false;
+        }
+        self.transitions += 1;
+        self.next_global += 1;
+        while self.transitions > self.capacity && self.episodes.len() > 1 {
+            if let Some(old) = self.episodes.pop_front() {
+                self.transitions -= old.len(self.act_dim);
+            }
+        }
+    }
+
+    /// Samples `batch` windows of `seq_len` trained transitions after `burn_in` warm-up
+    /// observations into `out` (buffers reused). Panics if the buffer is empty.
+    pub fn sample<R: Rng + ?Sized>(
+        &self,
+        batch: usize,
+        seq_len: usize,
+        burn_in: usize,
+        rng: &mut R,
+        out: &mut SeqBatch,
+    ) {
+        assert!(
+            self.transitions > 0,
+            "EpisodeReplay::sample on an empty buffer"
+        );
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let window = burn_in + seq_len + 1;
+        out.batch = batch;
+        out.seq_len = seq_len;
+        out.burn_in = burn_in;
+        ensure_shape(&mut out.obs, window * batch, od);
+        ensure_shape(&mut out.act, seq_len * batch, ad);
+        out.obs_mask.resize(window * batch, 0.0);
+        for v in [&mut out.rew, &mut out.done, &mut out.weight] {
+            v.resize(seq_len * batch, 0.0);
+        }
+        let first = self.episodes.front().map_or(0, |e| e.start);
+        for b in 0..batch {
+            let g = first + rng.random_range(0..self.transitions as u64);
+            let ei = self.episodes.partition_point(|e| e.start <= g) - 1;
+            let ep = &self.episodes[ei];
+            let n = ep.len(ad) as i64;
+            let t0 = (g - ep.start) as i64;
+            for p in 0..window {
+                let idx = t0 - burn_in as i64 + p as i64;
+                let row = p * batch + b;
+                let valid = idx >= 0 && idx <= n;
+                out.obs_mask[row] = if valid { 1.0 } else { 0.0 };
+                for k in 0..od {
+                    out.obs[(row, k)] = if valid {
+                        ep.obs[idx as usize * od + k]
+                    } else {
+                        0.0
+                    };
+                }
+            }
+            for k in 0..seq_len {
+                let t = t0 + k as i64;
+                let row = k * batch + b;
+                let valid = t < n;
+                out.weight[row] = if valid { 1.0 } else { 0.0 };
+                out.rew[row] = if valid { ep.rew[t as usize] } else { 0.0 };
+                out.done[row] = if valid && ep.terminated && t == n - 1 {
+                    1.0
+                } else {
+                    0.0
+                };
+                for j in 0..ad {
+                    out.act[(row, j)] = if valid {
+                        ep.act[t as usize * ad + j]
+                    } else {
+                        0.0
+                    };
+                }
+            }
+        }
+    }
+}
