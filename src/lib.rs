@@ -8,6 +8,7 @@
 //! Units everywhere: millimetres, seconds, radians (degrees only at the user interface).
 
 pub mod anatomy;
+pub mod atomic;
 pub mod fluoro;
 pub mod lumen;
 pub mod nn;

@@ -106,6 +106,68 @@ impl RoundCone {
     }
 }
 
+/// The same cone in f32, packed into 48 bytes for the candidate scan (the hot loop); the f64
+/// cone gives the final distance and normal.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(16))]
+struct PackedCone {
+    a: [f32; 3],
+    ra: f32,
+    axis: [f32; 3],
+    rb: f32,
+    sin_phi: f32,
+    cos_phi: f32,
+    /// Length of the side line, `length · cos φ` (negative for a degenerate cone).
+    side: f32,
+    length: f32,
+}
+
+impl PackedCone {
+    fn new(c: &RoundCone) -> Self {
+        let f = |v: &Vec3| [v.x as f32, v.y as f32, v.z as f32];
+        PackedCone {
+            a: f(&c.a),
+            ra: c.ra as f32,
+            axis: f(&c.axis),
+            rb: c.rb as f32,
+            sin_phi: c.sin_phi as f32,
+            cos_phi: c.cos_phi as f32,
+            side: if c.degenerate {
+                -1.0
+            } else {
+                (c.length * c.cos_phi) as f32
+            },
+            length: c.length as f32,
+        }
+    }
+
+    /// Signed distance (mm), same cases as [`RoundCone::distance_and_normal`].
+    #[inline(always)]
+    fn distance(&self, p: [f32; 3]) -> f32 {
+        let pa = [p[0] - self.a[0], p[1] - self.a[1], p[2] - self.a[2]];
+        let y = pa[0] * self.axis[0] + pa[1] * self.axis[1] + pa[2] * self.axis[2];
+        let pa2 = pa[0] * pa[0] + pa[1] * pa[1] + pa[2] * pa[2];
+        let x = (pa2 - y * y).max(0.0).sqrt();
+        if self.side < 0.0 {
+            // Degenerate: the bigger sphere.
+            if self.ra >= self.rb {
+                return pa2.sqrt() - self.ra;
+            }
+            let yb = y - self.length;
+            return (x * x + yb * yb).sqrt() - self.rb;
+        }
+        let s = y * self.cos_phi - x * self.sin_phi;
+        if s < 0.0 {
+            pa2.sqrt() - self.ra
+        } else if s > self.side {
+            let yb = y - self.length;
+            (x * x + yb * yb).sqrt() - self.rb
+        } else {
+            x * self.cos_phi + y * self.sin_phi - self.ra
+        }
+    }
+}
+
 #[inline]
 fn sphere(p: &Vec3, c: &Vec3, r: f64, with_normal: bool) -> (f64, Vec3) {
     let v = p - c;
@@ -143,7 +205,7 @@ impl Default for LumenGridParams {
     fn default() -> Self {
         LumenGridParams {
             cell_mm: 2.0,
-            band_mm: 10.0,
+            band_mm: 6.0,
         }
     }
 }
@@ -152,6 +214,7 @@ impl Default for LumenGridParams {
 #[derive(Debug, Clone)]
 pub struct Lumen {
     cones: Vec<RoundCone>,
+    packed: Vec<PackedCone>,
     /// Centreline segment of each cone.
     segment_of: Vec<BranchPos>,
     origin: Vec3,
@@ -220,52 +283,73 @@ impl Lumen {
             let h = [0, 1, 2].map(|k| ((hi[k] / cell).floor().max(0.0) as usize).min(dims[k] - 1));
             (l, h)
         };
-        // Pass 1: nearest-cone distance at every cell centre near the lumen.
-        let mut min_d = vec![f32::INFINITY; ncell];
+        // Pass 1: per cell, an upper bound of the
+        // lumen's distance over the whole cell: min over cones of the max over the 8 corners
+        // (a round cone is convex, so its signed distance is convex and peaks at a corner).
+        let mut upper = vec![f32::INFINITY; ncell];
+        let corners: Vec<Vec3> = (0..8)
+            .map(|m| {
+                Vec3::new(
+                    (m & 1) as f64 - 0.5,
+                    ((m >> 1) & 1) as f64 - 0.5,
+                    ((m >> 2) & 1) as f64 - 0.5,
+                ) * cell
+            })
+            .collect();
         for c in &cones {
             let (l, h) = cell_box(c);
             for k in l[2]..=h[2] {
                 for j in l[1]..=h[1] {
                     for i in l[0]..=h[0] {
                         let idx = (k * dims[1] + j) * dims[0] + i;
-                        let d = c.distance(&centre(i, j, k)) as f32;
-                        if d < min_d[idx] {
-                            min_d[idx] = d;
+                        let p = centre(i, j, k);
+                        let d = c.distance(&p) as f32;
+                        if d - (half_diag as f32) < upper[idx] {
+                            let ub = corners
+                                .iter()
+                                .map(|o| c.distance(&(p + o)))
+                                .fold(f64::NEG_INFINITY, f64::max);
+                            upper[idx] = upper[idx].min(ub as f32);
                         }
                     }
                 }
             }
         }
-        // Pass 2: a cone can be nearest somewhere in the cell only if its centre distance is
-        // within 2 half-diagonals of the nearest one's (distances are 1-Lipschitz). The list is
-        // complete only where the nearest distance leaves room for that margin inside the band.
-        let limit = (band - 2.0 * half_diag) as f32;
-        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); ncell];
+        // Pass 2: a cone can be nearest somewhere in the cell only if its lower bound there
+        // (centre distance − half diagonal; distances are 1-Lipschitz) is below that upper
+        // bound. The lists are complete only where every cone that passes the test was
+        // visited, i.e. where the upper bound is below `band − half diagonal`.
+        let limit = (band - half_diag) as f32;
+        let mut counts = vec![0u32; ncell];
+        let mut pairs: Vec<(u32, u32)> = Vec::new();
         for (ci, c) in cones.iter().enumerate() {
             let (l, h) = cell_box(c);
             for k in l[2]..=h[2] {
                 for j in l[1]..=h[1] {
                     for i in l[0]..=h[0] {
                         let idx = (k * dims[1] + j) * dims[0] + i;
-                        if min_d[idx] > limit {
+                        if upper[idx] > limit {
                             continue;
                         }
                         let d = c.distance(&centre(i, j, k)) as f32;
-                        if d <= min_d[idx] + (2.0 * half_diag) as f32 + 1e-4 {
-                            lists[idx].push(ci as u32);
+                        if d - (half_diag as f32) <= upper[idx] + 1e-4 {
+                            pairs.push((idx as u32, ci as u32));
+                            counts[idx] += 1;
                         }
                     }
                 }
             }
         }
+        pairs.sort_unstable();
+        let candidates: Vec<u32> = pairs.iter().map(|p| p.1).collect();
         let mut cell_range = Vec::with_capacity(ncell);
-        let mut candidates = Vec::new();
-        for l in &lists {
-            let start = candidates.len() as u32;
-            candidates.extend_from_slice(l);
-            cell_range.push((start, candidates.len() as u32));
+        let mut start = 0u32;
+        for &n in &counts {
+            cell_range.push((start, start + n));
+            start += n;
         }
         Lumen {
+            packed: cones.iter().map(PackedCone::new).collect(),
             cones,
             segment_of,
             origin,
@@ -312,12 +396,15 @@ impl Lumen {
         let mut best = (f64::INFINITY, 0u32);
         match self.cell_candidates(p) {
             Some(list) => {
+                let q = [p.x as f32, p.y as f32, p.z as f32];
+                let mut best32 = (f32::INFINITY, 0u32);
                 for &c in list {
-                    let d = self.cones[c as usize].distance(p);
-                    if d < best.0 {
-                        best = (d, c);
+                    let d = self.packed[c as usize].distance(q);
+                    if d < best32.0 {
+                        best32 = (d, c);
                     }
                 }
+                best = (f64::from(best32.0), best32.1);
             }
             None => {
                 for (c, cone) in self.cones.iter().enumerate() {

@@ -1,3 +1,87 @@
-fn main() {
-    println!("Hello, world!");
+//! `mtnav` command line: clap definitions and wiring only; logic lives in the library.
+
+mod cli;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Autonomous guidewire + catheter navigation for mechanical thrombectomy
+/// (Robertshaw, Karstensen, Jackson et al., IJCARS 2024), end to end on one machine.
+#[derive(Parser)]
+#[command(name = "mtnav", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// The default anatomy config shipped with the project (kcl-mt, the paper's vessel model).
+pub const DEFAULT_ANATOMY: &str = "configs/anatomy/kcl-mt.toml";
+
+#[derive(Subcommand)]
+enum Command {
+    /// Describe the vessel anatomy: branches, insertion point, LICA/RICA targets and path
+    /// lengths; optionally plot the fluoroscopy projection.
+    Anatomy {
+        /// Anatomy config (TOML).
+        #[arg(long, default_value = DEFAULT_ANATOMY)]
+        config: PathBuf,
+        /// Print one JSON object instead of tables.
+        #[arg(long)]
+        json: bool,
+        /// Draw the 2D projection (x', z') with lumen outline and targets (.png or .svg).
+        #[arg(long, value_name = "FILE")]
+        plot: Option<PathBuf>,
+    },
+    /// Release-mode benchmarks (measured numbers; run with `cargo run --release`).
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Lumen wall queries per second, single thread, for points near the kcl-mt wall.
+    Lumen {
+        /// Anatomy config (TOML).
+        #[arg(long, default_value = DEFAULT_ANATOMY)]
+        config: PathBuf,
+        /// Print one JSON object (key `queries_per_second`).
+        #[arg(long)]
+        json: bool,
+    },
+    /// SAC update time (MLP and LSTM embedder) and Pendulum training-loop throughput.
+    Nn {
+        /// Print one JSON object (keys `sac_update_us`, `sac_lstm_update_us`,
+        /// `train_steps_per_second`).
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    // Behave like a Unix tool when piped into `head`: exit quietly instead of panicking.
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Anatomy { config, json, plot } => {
+            cli::anatomy::run(&config, json, plot.as_deref())
+        }
+        Command::Bench { what } => match what {
+            BenchCommand::Lumen { config, json } => cli::anatomy::bench_lumen(&config, json),
+            BenchCommand::Nn { json } => cli::bench_nn::run(json),
+        },
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -9,6 +9,7 @@ use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::anatomy::Anatomy;
 
@@ -64,12 +65,13 @@ pub struct Markers {
     pub label: Option<String>,
 }
 
-/// Text placed at a data position.
+/// Text placed at a data position; `left` puts the text to the left of the point.
 #[derive(Debug, Clone)]
 pub struct Label {
     pub x: f64,
     pub z: f64,
     pub text: String,
+    pub left: bool,
 }
 
 /// Everything one figure shows, drawn in this order: disks, lines, markers, labels.
@@ -83,18 +85,19 @@ pub struct Scene {
 }
 
 /// Branches labelled on anatomy figures when present (long names are what a reader needs).
-const LABELLED: &[(&str, &str)] = &[
-    ("aorta_descending", "descending aorta"),
-    ("aorta_arch", "aortic arch"),
-    ("bct", "BCT"),
-    ("LCCA", "LCCA / LICA"),
-    ("RCCA", "RCCA / RICA"),
-    ("LVA", "LVA"),
-    ("RVA", "RVA"),
-    ("lsa", "left subclavian"),
-    ("rsa", "right subclavian"),
-    ("iliac_access", "access iliac"),
-    ("iliac_contra", "contralateral iliac"),
+/// (branch, text, text to the left of the vessel).
+const LABELLED: &[(&str, &str, bool)] = &[
+    ("aorta_descending", "descending aorta", false),
+    ("aorta_arch", "aortic arch", false),
+    ("bct", "BCT", false),
+    ("LCCA", "LCCA / LICA", false),
+    ("RCCA", "RCCA / RICA", true),
+    ("LVA", "LVA", true),
+    ("RVA", "RVA", false),
+    ("lsa", "left subclavian", false),
+    ("rsa", "right subclavian", true),
+    ("iliac_access", "access iliac", false),
+    ("iliac_contra", "contralateral iliac", true),
 ];
 
 impl Scene {
@@ -108,7 +111,9 @@ impl Scene {
         for b in &anatomy.branches {
             // Densify so neighbouring disks overlap into a smooth outline.
             for s in 0..b.segments() {
-                let steps = ((b.segment_length(s) / (0.5 * b.radii[s].min(b.radii[s + 1]))).ceil() as usize).max(1);
+                let steps = ((b.segment_length(s) / (0.5 * b.radii[s].min(b.radii[s + 1]))).ceil()
+                    as usize)
+                    .max(1);
                 for k in 0..steps {
                     let t = k as f64 / steps as f64;
                     let p = b.points[s] * (1.0 - t) + b.points[s + 1] * t;
@@ -128,14 +133,17 @@ impl Scene {
                 label: None,
             });
         }
-        for (name, text) in LABELLED {
+        for &(name, text, left) in LABELLED {
             if let Some(i) = anatomy.branch_index(name) {
                 let b = &anatomy.branches[i];
-                let p = anatomy.fluoro.project(&b.points[b.points.len() * 2 / 5]);
+                let k = b.points.len() * 2 / 5;
+                let p = anatomy.fluoro.project(&b.points[k]);
+                let offset = b.radii[k] + 3.0;
                 scene.labels.push(Label {
-                    x: p[0] + b.radii[b.points.len() * 2 / 5] + 3.0,
+                    x: if left { p[0] - offset } else { p[0] + offset },
                     z: p[1],
                     text: text.to_string(),
+                    left,
                 });
             }
         }
@@ -152,8 +160,14 @@ impl Scene {
             }
         };
         self.disks.iter().for_each(|d| add(d.x, d.z, d.r));
-        self.lines.iter().flat_map(|l| &l.points).for_each(|p| add(p[0], p[1], 0.0));
-        self.markers.iter().flat_map(|m| &m.points).for_each(|p| add(p[0], p[1], 0.0));
+        self.lines
+            .iter()
+            .flat_map(|l| &l.points)
+            .for_each(|p| add(p[0], p[1], 0.0));
+        self.markers
+            .iter()
+            .flat_map(|m| &m.points)
+            .for_each(|p| add(p[0], p[1], 0.0));
         if !lo[0].is_finite() {
             return ([0.0, 0.0], [1.0, 1.0]);
         }
@@ -194,7 +208,11 @@ pub fn save(scene: &Scene, path: &Path, height_px: u32) -> Result<(), PlotError>
         path: name.clone(),
         cause: e,
     };
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
     let tmp = crate::atomic::temp_path(path);
     match ext.as_str() {
         "png" => {
@@ -251,14 +269,17 @@ fn draw<DB: DrawingBackend>(
     for l in &scene.lines {
         let style = rgb(l.colour).stroke_width(l.width_px);
         let series = chart
-            .draw_series(LineSeries::new(l.points.iter().map(|p| (p[0], p[1])), style))
+            .draw_series(LineSeries::new(
+                l.points.iter().map(|p| (p[0], p[1])),
+                style,
+            ))
             .map_err(e)?;
         if let Some(label) = &l.label {
             legend = true;
             let c = rgb(l.colour);
-            series
-                .label(label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3)));
+            series.label(label).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3))
+            });
         }
     }
     for m in &scene.markers {
@@ -268,7 +289,9 @@ fn draw<DB: DrawingBackend>(
         let series = match m.shape {
             Shape::Dot => chart.draw_series(pts.map(|p| Circle::new(p, s, c.filled()))),
             Shape::Cross => chart.draw_series(pts.map(|p| Cross::new(p, s, c.stroke_width(2)))),
-            Shape::Triangle => chart.draw_series(pts.map(|p| TriangleMarker::new(p, s, c.filled()))),
+            Shape::Triangle => {
+                chart.draw_series(pts.map(|p| TriangleMarker::new(p, s, c.filled())))
+            }
         }
         .map_err(e)?;
         if let Some(label) = &m.label {
@@ -283,7 +306,14 @@ fn draw<DB: DrawingBackend>(
     }
     let font = ("sans-serif", 14).into_font().color(&rgb(colours::TEXT));
     chart
-        .draw_series(scene.labels.iter().map(|l| Text::new(l.text.clone(), (l.x, l.z), font.clone())))
+        .draw_series(scene.labels.iter().map(|l| {
+            let h = if l.left { HPos::Right } else { HPos::Left };
+            Text::new(
+                l.text.clone(),
+                (l.x, l.z),
+                font.clone().pos(Pos::new(h, VPos::Center)),
+            )
+        }))
         .map_err(e)?;
     if legend {
         chart

@@ -27,6 +27,8 @@ pub struct AnatomyConfig {
     pub insertion: InsertionConfig,
     pub fluoroscopy: FluoroscopyConfig,
     #[serde(default)]
+    pub lumen: LumenConfig,
+    #[serde(default)]
     pub target_region: Vec<TargetRegionConfig>,
 }
 
@@ -47,6 +49,41 @@ pub struct FrameConfig {
 pub struct InsertionConfig {
     pub point_mm: [f64; 3],
     pub direction: [f64; 3],
+}
+
+/// Where the lumen radius of each centreline point comes from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RadiusSource {
+    /// The curve file's `Radius` measurement as is.
+    #[default]
+    Centerline,
+    /// Measured on the surface mesh (see `anatomy::mesh_radius`).
+    Mesh,
+}
+
+/// How the lumen radius per centreline point is obtained.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LumenConfig {
+    #[serde(default)]
+    pub radius: RadiusSource,
+    /// Rays per centreline point when measuring on the mesh.
+    #[serde(default = "default_rays")]
+    pub rays: usize,
+}
+
+impl Default for LumenConfig {
+    fn default() -> Self {
+        LumenConfig {
+            radius: RadiusSource::Centerline,
+            rays: default_rays(),
+        }
+    }
+}
+
+fn default_rays() -> usize {
+    16
 }
 
 /// Fluoroscopy view: rotate about z, then about x (degrees), then drop y.
@@ -78,7 +115,12 @@ impl AnatomyConfig {
             path: path.to_path_buf(),
             source,
         })?;
-        let config: AnatomyConfig = toml::from_str(&text).map_err(|e| AnatomyError::Toml {
+        Self::parse(path, &text)
+    }
+
+    /// Parses anatomy TOML text; `path` names the source in errors and anchors relative paths.
+    pub fn parse(path: &Path, text: &str) -> Result<Self, AnatomyError> {
+        let config: AnatomyConfig = toml::from_str(text).map_err(|e| AnatomyError::Toml {
             path: path.to_path_buf(),
             message: e.message().to_string(),
         })?;
@@ -122,6 +164,20 @@ impl AnatomyConfig {
                 path,
                 "junction_tolerance_mm",
                 "must be a non-negative number",
+            ));
+        }
+        if self.lumen.radius == RadiusSource::Mesh && self.mesh.is_none() {
+            return Err(AnatomyError::field(
+                path,
+                "lumen.radius",
+                "\"mesh\" needs a `mesh` file",
+            ));
+        }
+        if self.lumen.rays < 4 {
+            return Err(AnatomyError::field(
+                path,
+                "lumen.rays",
+                "need at least 4 rays",
             ));
         }
         for (i, r) in self.target_region.iter().enumerate() {

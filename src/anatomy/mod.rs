@@ -8,12 +8,13 @@
 mod config;
 mod error;
 mod graph;
+mod mesh_radius;
 mod obj;
 mod slicer;
 
 use std::path::{Path, PathBuf};
 
-pub use config::{AnatomyConfig, TargetRegionConfig};
+pub use config::{AnatomyConfig, LumenConfig, RadiusSource, TargetRegionConfig};
 pub use error::AnatomyError;
 pub use graph::DistanceField;
 pub use obj::{TriangleMesh, load_obj};
@@ -31,14 +32,17 @@ pub struct Branch {
     pub name: String,
     /// Centreline points (mm, simulation frame), from the branch origin outwards.
     pub points: Vec<Vec3>,
-    /// Lumen radius at each point (mm).
+    /// Lumen radius at each point (mm): the config's `lumen.radius` source.
     pub radii: Vec<f64>,
+    /// The radius stored in the curve file (Slicer's inscribed-sphere `Radius`, mm).
+    pub file_radii: Vec<f64>,
     /// Cumulative arc length at each point (mm); `arc[0] = 0`.
     pub arc: Vec<f64>,
 }
 
 impl Branch {
-    fn new(name: String, points: Vec<Vec3>, radii: Vec<f64>) -> Self {
+    /// A branch from centreline points and radii (mm); `file_radii` starts equal to `radii`.
+    pub fn new(name: String, points: Vec<Vec3>, radii: Vec<f64>) -> Self {
         let mut arc = Vec::with_capacity(points.len());
         let mut s = 0.0;
         for (i, p) in points.iter().enumerate() {
@@ -50,6 +54,7 @@ impl Branch {
         Branch {
             name,
             points,
+            file_radii: radii.clone(),
             radii,
             arc,
         }
@@ -225,6 +230,17 @@ impl Anatomy {
             let points = curve.points.iter().map(|p| remap * p).collect();
             branches.push(Branch::new(name, points, curve.radii));
         }
+        if let (RadiusSource::Mesh, Some(rel)) = (config.lumen.radius, &config.mesh) {
+            let mesh_path = base.join(rel);
+            let mut mesh = load_obj(&mesh_path)?;
+            for v in &mut mesh.vertices {
+                *v = remap * *v;
+            }
+            let tm = mesh_radius::trimesh(&mesh, &mesh_path)?;
+            for b in &mut branches {
+                b.radii = mesh_radius::mesh_radii(b, &tm, config.lumen.rays);
+            }
+        }
         Self::from_branches(config_path, config, branches)
     }
 
@@ -242,7 +258,7 @@ impl Anatomy {
             Fluoro::from_degrees(config.fluoroscopy.rot_z_deg, config.fluoroscopy.rot_x_deg);
         let point = Vec3::from(config.insertion.point_mm);
         let direction = Vec3::from(config.insertion.direction).normalize();
-        let pos = snap_to(&branches, &point);
+        let pos = snap_directed(&branches, &point, &direction);
         let insertion = Insertion {
             point,
             direction,
@@ -468,8 +484,47 @@ fn snap_to(branches: &[Branch], p: &Vec3) -> BranchPos {
     best.1
 }
 
+/// The centreline position nearest to `p` (Euclidean); among positions equally near (within
+/// 0.5 mm, e.g. a point where branches meet) the one whose centreline runs most parallel to
+/// `direction`. Used for the insertion point, which usually sits where iliac branches meet.
+fn snap_directed(branches: &[Branch], p: &Vec3, direction: &Vec3) -> BranchPos {
+    let mut near: Vec<(f64, f64, BranchPos)> = Vec::new();
+    for (bi, b) in branches.iter().enumerate() {
+        for s in 0..b.segments() {
+            let (a, c) = (&b.points[s], &b.points[s + 1]);
+            let t = segment_param(p, a, c);
+            let d = (p - (a * (1.0 - t) + c * t)).norm();
+            let align = (c - a).normalize().dot(direction).abs();
+            near.push((
+                d,
+                align,
+                BranchPos {
+                    branch: bi,
+                    segment: s,
+                    t,
+                },
+            ));
+        }
+    }
+    let dmin = near.iter().map(|n| n.0).fold(f64::INFINITY, f64::min);
+    near.into_iter()
+        .filter(|n| n.0 <= dmin + 0.5)
+        .max_by(|x, y| x.1.total_cmp(&y.1))
+        .map(|n| n.2)
+        .unwrap_or(BranchPos {
+            branch: 0,
+            segment: 0,
+            t: 0.0,
+        })
+}
+
 /// For every branch end, the nearest place on any other branch; kept when within `tol` mm.
+/// Several branches often meet at one point (kcl-mt: the BCT, the LCCA and the arch at arch
+/// point 21). Among places equally near (within 0.01 mm), one inside or at the far end of a
+/// branch is preferred to another branch's origin, so a branch joins its parent vessel, not a
+/// sibling that starts at the same point.
 fn find_junctions(branches: &[Branch], tol: f64) -> Vec<Junction> {
+    const TIE_MM: f64 = 0.01;
     let mut out = Vec::new();
     for (bi, b) in branches.iter().enumerate() {
         for at_end in [false, true] {
@@ -478,7 +533,7 @@ fn find_junctions(branches: &[Branch], tol: f64) -> Vec<Junction> {
             } else {
                 b.points[0]
             };
-            let mut best: Option<(f64, BranchPos)> = None;
+            let mut near: Vec<(f64, BranchPos)> = Vec::new();
             for (oi, o) in branches.iter().enumerate() {
                 if oi == bi {
                     continue;
@@ -486,8 +541,8 @@ fn find_junctions(branches: &[Branch], tol: f64) -> Vec<Junction> {
                 for s in 0..o.segments() {
                     let t = segment_param(&e, &o.points[s], &o.points[s + 1]);
                     let d = (e - (o.points[s] * (1.0 - t) + o.points[s + 1] * t)).norm();
-                    if best.is_none_or(|(bd, _)| d < bd) {
-                        best = Some((
+                    if d <= tol {
+                        near.push((
                             d,
                             BranchPos {
                                 branch: oi,
@@ -498,14 +553,21 @@ fn find_junctions(branches: &[Branch], tol: f64) -> Vec<Junction> {
                     }
                 }
             }
-            if let Some((d, onto)) = best
-                && d <= tol
-            {
+            let Some(dmin) = near.iter().map(|n| n.0).min_by(f64::total_cmp) else {
+                continue;
+            };
+            let is_origin = |p: &BranchPos| p.segment == 0 && p.t <= 1e-9;
+            let best = near.iter().filter(|n| n.0 <= dmin + TIE_MM).min_by(|x, y| {
+                is_origin(&x.1)
+                    .cmp(&is_origin(&y.1))
+                    .then(x.0.total_cmp(&y.0))
+            });
+            if let Some(&(gap_mm, onto)) = best {
                 out.push(Junction {
                     branch: bi,
                     at_end,
                     onto,
-                    gap_mm: d,
+                    gap_mm,
                 });
             }
         }

@@ -41,7 +41,11 @@ pub fn run(config: &Path, json_out: bool, plot_path: Option<&Path>) -> anyhow::R
         let mut targets = serde_json::Map::new();
         let mut lengths = serde_json::Map::new();
         for r in &anatomy.regions {
-            let pts = |s: Split| r.split(s).map(|t| [t.point.x, t.point.y, t.point.z]).collect::<Vec<_>>();
+            let pts = |s: Split| {
+                r.split(s)
+                    .map(|t| [t.point.x, t.point.y, t.point.z])
+                    .collect::<Vec<_>>()
+            };
             targets.insert(r.name.clone(), json!({"branch": name(r.branch), "train": pts(Split::Train), "test": pts(Split::Test)}));
             lengths.insert(r.name.clone(), json!({"train": path_lengths(r, Split::Train), "test": path_lengths(r, Split::Test)}));
         }
@@ -70,7 +74,10 @@ pub fn run(config: &Path, json_out: bool, plot_path: Option<&Path>) -> anyhow::R
             anatomy.branches.len(),
             anatomy.junctions.len()
         );
-        println!("{:<18} {:>9} {:>14}  {:<18} children", "branch", "length_mm", "radius_mm", "parent");
+        println!(
+            "{:<18} {:>9} {:>14}  {:<18} children",
+            "branch", "length_mm", "radius_mm", "parent"
+        );
         for (i, b) in anatomy.branches.iter().enumerate() {
             let (lo, hi) = b.radius_range();
             let children: Vec<String> = anatomy.children(i).into_iter().map(name).collect();
@@ -80,7 +87,9 @@ pub fn run(config: &Path, json_out: bool, plot_path: Option<&Path>) -> anyhow::R
                 b.length(),
                 lo,
                 hi,
-                anatomy.parent[i].map(name).unwrap_or_else(|| "(root)".into()),
+                anatomy.parent[i]
+                    .map(name)
+                    .unwrap_or_else(|| "(root)".into()),
                 children.join(", ")
             );
         }
@@ -107,7 +116,11 @@ pub fn run(config: &Path, json_out: bool, plot_path: Option<&Path>) -> anyhow::R
             );
         }
         for r in &anatomy.regions {
-            let rc = anatomy.config.target_region.iter().find(|c| c.name == r.name);
+            let rc = anatomy
+                .config
+                .target_region
+                .iter()
+                .find(|c| c.name == r.name);
             println!(
                 "\ntargets {} on {} (arc {:.0}-{:.0} mm): {} train, {} test",
                 r.name,
@@ -117,7 +130,10 @@ pub fn run(config: &Path, json_out: bool, plot_path: Option<&Path>) -> anyhow::R
                 r.split(Split::Train).count(),
                 r.split(Split::Test).count()
             );
-            println!("  {:>3} {:<5} {:>8} {:>8} {:>8} {:>15}", "id", "split", "x", "y", "z", "path_length_mm");
+            println!(
+                "  {:>3} {:<5} {:>8} {:>8} {:>8} {:>15}",
+                "id", "split", "x", "y", "z", "path_length_mm"
+            );
             for t in &r.targets {
                 println!(
                     "  {:>3} {:<5} {:>8.1} {:>8.1} {:>8.1} {:>15.1}",
@@ -161,7 +177,8 @@ pub fn run(config: &Path, json_out: bool, plot_path: Option<&Path>) -> anyhow::R
             shape: Shape::Triangle,
             label: Some("insertion point".into()),
         });
-        plot::save(&scene, path, 1100).with_context(|| format!("writing the anatomy plot {}", path.display()))?;
+        plot::save(&scene, path, 1100)
+            .with_context(|| format!("writing the anatomy plot {}", path.display()))?;
         if !json_out {
             println!("\nwrote {}", path.display());
         }
@@ -187,7 +204,11 @@ pub fn bench_lumen(config: &Path, json_out: bool) -> anyhow::Result<()> {
         .map(|_| {
             let (c, r) = centre[rng.random_range(0..centre.len())];
             let dir = loop {
-                let v = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+                let v = Vec3::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                );
                 let l = v.norm();
                 if l > 0.1 && l <= 1.0 {
                     break v / l;
