@@ -14,3 +14,4 @@ pub mod lumen;
 pub mod nn;
 pub mod plot;
 pub mod rl;
+pub mod sim;

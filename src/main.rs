@@ -34,10 +34,26 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         plot: Option<PathBuf>,
     },
+    /// The guidewire + catheter simulator: validation against beam theory.
+    Sim {
+        #[command(subcommand)]
+        what: SimCommand,
+    },
     /// Release-mode benchmarks (measured numbers; run with `cargo run --release`).
     Bench {
         #[command(subcommand)]
         what: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum SimCommand {
+    /// Run the beam-theory validation cases and print a table: case, inputs, reference,
+    /// simulated value, error %.
+    Validate {
+        /// Print the cases as JSON.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -72,6 +88,9 @@ fn main() -> ExitCode {
         Command::Anatomy { config, json, plot } => {
             cli::anatomy::run(&config, json, plot.as_deref())
         }
+        Command::Sim { what } => match what {
+            SimCommand::Validate { json } => cli::sim_validate::run(json),
+        },
         Command::Bench { what } => match what {
             BenchCommand::Lumen { config, json } => cli::anatomy::bench_lumen(&config, json),
             BenchCommand::Nn { json } => cli::bench_nn::run(json),

@@ -3,3 +3,4 @@
 
 pub mod anatomy;
 pub mod bench_nn;
+pub mod sim_validate;

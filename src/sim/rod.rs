@@ -1,0 +1,478 @@
+//! Quasi-static elastic rod: the equilibrium of a discrete elastic rod (Bergou et al. 2008)
+//! under wall contact, Coulomb friction and external loads, found by damped Gauss–Newton
+//! (Levenberg–Marquardt) on the total potential energy with a banded direct solve.
+//!
+//! Why this method: inertia is negligible at ≤ 40 mm/s, so each substep is a static
+//! equilibrium. Writing every energy as a sum of squared residuals gives an exact gradient
+//! (so the converged state is a true equilibrium, which the beam-theory validation checks)
+//! and a positive semi-definite Gauss–Newton matrix whose band (bending couples nodes two
+//! apart) is solved in O(n) — the same structure BeamAdapter exploits with its
+//! block-tridiagonal solve, without XPBD's iteration-count-dependent stiffness.
+//!
+//! Energies (N·mm; positions in mm, forces in N):
+//! - stretch, near-inextensible: ½ (EA/h) (|e| − h)² per edge, EA = `axial_stiffness`;
+//! - bending: ½ (EI/ℓ) |κb − κ̄b|² per interior node, κb = 2 e₀×e₁ / (|e₀||e₁| + e₀·e₁) the
+//!   discrete curvature binormal, ℓ the Voronoi length, κ̄b the rest curvature (world frame;
+//!   the caller orients it with the device's rotation, see `sim`);
+//! - wall contact, penalty: ½ k_c max(0, d + r)² per node (d: signed distance to the lumen
+//!   wall, r: node outer radius), normal force k_c max(0, d + r);
+//! - Coulomb friction, lagged and regularised (as in IPC, Li et al. 2020): ½ w |P u|² with u
+//!   the node's displacement since the previous substep, P the tangent projector and
+//!   w = μ F_n / max(|P u|, ε), updated every iteration, so the converged friction force is
+//!   μ F_n against the slip (static below ε);
+//! - loads: −F·x for point forces; −M φ for an end moment about an axis (φ: angle of the last
+//!   edge about that axis).
+
+use crate::anatomy::Vec3;
+use crate::lumen::Lumen;
+
+use super::band::BandMatrix;
+
+/// A rod's state and material, nodes ordered from the clamped base (index 0) to the tip.
+#[derive(Debug, Clone, Default)]
+pub struct Rod {
+    /// Node positions (mm).
+    pub x: Vec<Vec3>,
+    /// Rest length of each edge (mm); `x.len() − 1` entries.
+    pub rest_len: Vec<f64>,
+    /// Bending stiffness EI at each node (N·mm²); used at interior nodes.
+    pub bend_stiffness: Vec<f64>,
+    /// Rest curvature binormal κ̄b at each node (world frame, dimensionless 2·tan(φ/2)).
+    pub rest_kappa: Vec<Vec3>,
+    /// Outer radius at each node for wall contact (mm).
+    pub radius: Vec<f64>,
+    /// The first `fixed` nodes are prescribed (2 = clamped position and tangent).
+    pub fixed: usize,
+}
+
+/// External loads for validation scenarios.
+#[derive(Debug, Clone, Default)]
+pub struct Loads {
+    /// Dead point forces (node, force N).
+    pub forces: Vec<(usize, Vec3)>,
+    /// End moment M (N·mm) about a unit axis, acting on the last edge (a conservative couple).
+    pub end_moment: Option<EndMoment>,
+}
+
+/// A conservative end moment: potential −M·φ, φ the last edge's angle about `axis`, measured
+/// from `reference` (a unit vector ⊥ axis).
+#[derive(Debug, Clone, Copy)]
+pub struct EndMoment {
+    pub axis: Vec3,
+    pub reference: Vec3,
+    pub moment: f64,
+}
+
+/// Wall contact and friction settings for a solve.
+#[derive(Debug, Clone, Copy)]
+pub struct Contact<'a> {
+    pub lumen: &'a Lumen,
+    /// Penalty stiffness k_c (N/mm).
+    pub stiffness: f64,
+    /// Coulomb friction coefficient μ.
+    pub friction: f64,
+    /// Slip below which friction is static (mm).
+    pub slip_epsilon: f64,
+}
+
+/// Solver settings.
+#[derive(Debug, Clone, Copy)]
+pub struct SolverParams {
+    /// EA of the stretch penalty (N): large, for near-inextensibility.
+    pub axial_stiffness: f64,
+    pub max_iterations: usize,
+    /// Converged when every free node's net force is below this (N).
+    pub force_tolerance: f64,
+    /// Largest node displacement per iteration (mm): keeps contact linearisation valid.
+    pub max_step: f64,
+}
+
+impl Default for SolverParams {
+    fn default() -> Self {
+        SolverParams {
+            axial_stiffness: 1.0e4,
+            max_iterations: 50,
+            force_tolerance: 1e-6,
+            max_step: 0.5,
+        }
+    }
+}
+
+/// Outcome of one equilibrium solve.
+#[derive(Debug, Clone, Copy)]
+pub struct SolveReport {
+    pub iterations: usize,
+    /// Largest net force on a free node at the end (N).
+    pub residual_force: f64,
+    pub converged: bool,
+}
+
+/// The solve failed numerically (the caller truncates the episode with `sim_error`).
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
+pub enum SolveError {
+    #[error("rod solve produced a non-finite value (iteration {iteration})")]
+    NonFinite { iteration: usize },
+    #[error("rod solve diverged: largest node displacement {displacement_mm:.1} mm")]
+    Diverged { displacement_mm: f64 },
+}
+
+/// Buffers reused across solves (no allocation in the hot loop once warmed up).
+#[derive(Debug, Clone)]
+pub struct Workspace {
+    h: BandMatrix,
+    g: Vec<f64>,
+    step: Vec<f64>,
+    trial: Vec<Vec3>,
+    friction_w: Vec<f64>,
+    friction_n: Vec<Vec3>,
+    /// Normal contact force per node at the solution (N).
+    pub normal_force: Vec<f64>,
+}
+
+impl Default for Workspace {
+    fn default() -> Self {
+        Workspace {
+            h: BandMatrix::new(0, 8),
+            g: Vec::new(),
+            step: Vec::new(),
+            trial: Vec::new(),
+            friction_w: Vec::new(),
+            friction_n: Vec::new(),
+            normal_force: Vec::new(),
+        }
+    }
+}
+
+/// Discrete curvature binormal at the node between edges `a` and `b`, with its derivatives
+/// with respect to `a` and `b` (3×3, columns = components of the edge).
+#[inline]
+fn curvature_binormal(
+    a: &Vec3,
+    b: &Vec3,
+) -> (Vec3, nalgebra::Matrix3<f64>, nalgebra::Matrix3<f64>) {
+    let (la, lb) = (a.norm(), b.norm());
+    let denom = la * lb + a.dot(b);
+    let kb = a.cross(b) * (2.0 / denom);
+    let skew = |v: &Vec3| v.cross_matrix();
+    // ∂κb/∂a = (−2[b]× − κb (|b| â + b)ᵀ) / D ; ∂κb/∂b = (2[a]× − κb (|a| b̂ + a)ᵀ) / D
+    let da = (skew(b) * -2.0 - kb * (a * (lb / la) + b).transpose()) / denom;
+    let db = (skew(a) * 2.0 - kb * (b * (la / lb) + a).transpose()) / denom;
+    (kb, da, db)
+}
+
+/// Angle of edge `e` about `m.axis`, measured from `m.reference`.
+fn end_angle(e: &Vec3, m: &EndMoment) -> (f64, Vec3) {
+    let r1 = m.axis.cross(&m.reference);
+    let (c, s) = (e.dot(&m.reference), e.dot(&r1));
+    let phi = s.atan2(c);
+    let q = c * c + s * s;
+    // ∂φ/∂e = (c r1 − s r0) / (c² + s²)
+    let grad = if q > 0.0 {
+        (r1 * c - m.reference * s) / q
+    } else {
+        Vec3::zeros()
+    };
+    (phi, grad)
+}
+
+impl Rod {
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Length of rod a node's curvature stands for (mm): half of each adjacent edge; at the
+    /// clamp (the last prescribed node) only the free side's half, since the edge before the
+    /// clamp is a rigid ghost edge that only fixes the tangent.
+    fn voronoi(&self, j: usize) -> f64 {
+        if self.fixed >= 2 && j == self.fixed - 1 {
+            0.5 * self.rest_len[j]
+        } else {
+            0.5 * (self.rest_len[j - 1] + self.rest_len[j])
+        }
+    }
+
+    /// Total energy at positions `x` with the friction weights in `ws` (N·mm).
+    fn energy(
+        &self,
+        x: &[Vec3],
+        loads: &Loads,
+        contact: Option<&Contact>,
+        slip_ref: &[Vec3],
+        ws: &Workspace,
+        params: &SolverParams,
+    ) -> f64 {
+        let n = x.len();
+        let mut e = 0.0;
+        for j in 0..n - 1 {
+            let d = (x[j + 1] - x[j]).norm() - self.rest_len[j];
+            e += 0.5 * params.axial_stiffness / self.rest_len[j] * d * d;
+        }
+        for j in 1..n - 1 {
+            let a = x[j] - x[j - 1];
+            let b = x[j + 1] - x[j];
+            let kb = a.cross(&b) * (2.0 / (a.norm() * b.norm() + a.dot(&b)));
+            e += 0.5 * self.bend_stiffness[j] / self.voronoi(j)
+                * (kb - self.rest_kappa[j]).norm_squared();
+        }
+        if let Some(c) = contact {
+            for j in self.fixed..n {
+                let pen = c.lumen.query(&x[j], self.radius[j]).penetration;
+                if pen > 0.0 {
+                    e += 0.5 * c.stiffness * pen * pen;
+                }
+                if ws.friction_w[j] > 0.0 {
+                    let u = x[j] - slip_ref[j];
+                    let nn = ws.friction_n[j];
+                    let ut = u - nn * nn.dot(&u);
+                    e += 0.5 * ws.friction_w[j] * ut.norm_squared();
+                }
+            }
+        }
+        for (i, f) in &loads.forces {
+            e -= f.dot(&x[*i]);
+        }
+        if let Some(m) = &loads.end_moment {
+            e -= m.moment * end_angle(&(x[n - 1] - x[n - 2]), m).0;
+        }
+        e
+    }
+
+    /// Finds the static equilibrium from the current positions (warm start).
+    ///
+    /// `slip_ref` holds each node's material position at the previous substep (for friction);
+    /// it is ignored without contact. Per-node normal forces end up in `ws.normal_force`.
+    pub fn solve(
+        &mut self,
+        loads: &Loads,
+        contact: Option<&Contact>,
+        slip_ref: &[Vec3],
+        params: &SolverParams,
+        ws: &mut Workspace,
+    ) -> Result<SolveReport, SolveError> {
+        let n = self.x.len();
+        let nf = n.saturating_sub(self.fixed);
+        ws.normal_force.clear();
+        ws.normal_force.resize(n, 0.0);
+        ws.friction_w.clear();
+        ws.friction_w.resize(n, 0.0);
+        ws.friction_n.clear();
+        ws.friction_n.resize(n, Vec3::zeros());
+        if nf == 0 {
+            return Ok(SolveReport {
+                iterations: 0,
+                residual_force: 0.0,
+                converged: true,
+            });
+        }
+        let dof = 3 * nf;
+        let mut lambda = 1e-4;
+        let mut residual = f64::INFINITY;
+        for it in 0..params.max_iterations {
+            // Lagged friction weights and contact forces at the current iterate.
+            if let Some(c) = contact {
+                for j in self.fixed..n {
+                    let q = c.lumen.query(&self.x[j], self.radius[j]);
+                    let fn_ = c.stiffness * q.penetration.max(0.0);
+                    ws.normal_force[j] = fn_;
+                    if fn_ > 0.0 && c.friction > 0.0 {
+                        let u = self.x[j] - slip_ref[j];
+                        let ut = u - q.normal * q.normal.dot(&u);
+                        ws.friction_w[j] = c.friction * fn_ / ut.norm().max(c.slip_epsilon);
+                        ws.friction_n[j] = q.normal;
+                    } else {
+                        ws.friction_w[j] = 0.0;
+                    }
+                }
+            }
+            self.assemble(loads, contact, slip_ref, params, ws);
+            residual = (0..nf)
+                .map(|k| {
+                    (ws.g[3 * k].powi(2) + ws.g[3 * k + 1].powi(2) + ws.g[3 * k + 2].powi(2)).sqrt()
+                })
+                .fold(0.0, f64::max);
+            if !residual.is_finite() {
+                return Err(SolveError::NonFinite { iteration: it });
+            }
+            if residual < params.force_tolerance {
+                return Ok(SolveReport {
+                    iterations: it,
+                    residual_force: residual,
+                    converged: true,
+                });
+            }
+            let e0 = self.energy(&self.x, loads, contact, slip_ref, ws, params);
+            let diag: Vec<f64> = (0..dof).map(|i| ws.h.get(i, i)).collect();
+            let mut accepted = false;
+            for _attempt in 0..12 {
+                let mut m = ws.h.clone();
+                let damp: Vec<f64> = diag.iter().map(|d| lambda * d.max(1e-9) + 1e-12).collect();
+                m.add_diagonal(&damp);
+                if !m.cholesky() {
+                    lambda *= 10.0;
+                    continue;
+                }
+                ws.step.clear();
+                ws.step.extend(ws.g.iter().map(|v| -v));
+                m.solve_in_place(&mut ws.step);
+                // Limit the largest node displacement.
+                let biggest = (0..nf)
+                    .map(|k| {
+                        (ws.step[3 * k].powi(2)
+                            + ws.step[3 * k + 1].powi(2)
+                            + ws.step[3 * k + 2].powi(2))
+                        .sqrt()
+                    })
+                    .fold(0.0, f64::max);
+                if !biggest.is_finite() {
+                    return Err(SolveError::NonFinite { iteration: it });
+                }
+                let scale = if biggest > params.max_step {
+                    params.max_step / biggest
+                } else {
+                    1.0
+                };
+                ws.trial.clear();
+                ws.trial.extend_from_slice(&self.x);
+                for k in 0..nf {
+                    let j = self.fixed + k;
+                    ws.trial[j] +=
+                        Vec3::new(ws.step[3 * k], ws.step[3 * k + 1], ws.step[3 * k + 2]) * scale;
+                }
+                let e1 = self.energy(&ws.trial, loads, contact, slip_ref, ws, params);
+                if e1.is_finite() && e1 <= e0 + 1e-12 * e0.abs() {
+                    std::mem::swap(&mut self.x, &mut ws.trial);
+                    lambda = (lambda / 3.0).max(1e-9);
+                    accepted = true;
+                    break;
+                }
+                lambda *= 10.0;
+            }
+            if !accepted {
+                // No decrease possible at this precision: we are at a (numerical) minimum.
+                return Ok(SolveReport {
+                    iterations: it,
+                    residual_force: residual,
+                    converged: residual < 100.0 * params.force_tolerance,
+                });
+            }
+        }
+        if let Some(c) = contact {
+            for j in self.fixed..n {
+                ws.normal_force[j] = c.stiffness
+                    * c.lumen
+                        .query(&self.x[j], self.radius[j])
+                        .penetration
+                        .max(0.0);
+            }
+        }
+        Ok(SolveReport {
+            iterations: params.max_iterations,
+            residual_force: residual,
+            converged: false,
+        })
+    }
+
+    /// Gradient `ws.g` and Gauss–Newton matrix `ws.h` over the free nodes.
+    fn assemble(
+        &self,
+        loads: &Loads,
+        contact: Option<&Contact>,
+        slip_ref: &[Vec3],
+        params: &SolverParams,
+        ws: &mut Workspace,
+    ) {
+        let n = self.x.len();
+        let f = self.fixed;
+        let nf = n - f;
+        ws.h.reset(3 * nf);
+        ws.g.clear();
+        ws.g.resize(3 * nf, 0.0);
+        let x = &self.x;
+        // Helpers over free nodes: node j → dof offset, None if fixed.
+        let off = |j: usize| (j >= f).then(|| 3 * (j - f));
+        let (h, g) = (&mut ws.h, &mut ws.g);
+        let add_g = |g: &mut Vec<f64>, j: usize, v: &Vec3| {
+            if let Some(o) = off(j) {
+                g[o] += v.x;
+                g[o + 1] += v.y;
+                g[o + 2] += v.z;
+            }
+        };
+        let add_h = |h: &mut BandMatrix, i: usize, j: usize, m: &nalgebra::Matrix3<f64>| {
+            if let (Some(oi), Some(oj)) = (off(i), off(j)) {
+                if oi < oj {
+                    return; // symmetric: only the lower part (i ≥ j) is stored
+                }
+                for r in 0..3 {
+                    for c in 0..3 {
+                        if oi + r >= oj + c {
+                            h.add(oi + r, oj + c, m[(r, c)]);
+                        }
+                    }
+                }
+            }
+        };
+        // Stretch.
+        for j in 0..n - 1 {
+            let e = x[j + 1] - x[j];
+            let l = e.norm();
+            let k = params.axial_stiffness / self.rest_len[j];
+            let t = e / l;
+            let force = t * (k * (l - self.rest_len[j]));
+            add_g(g, j + 1, &force);
+            add_g(g, j, &-force);
+            let kk = t * t.transpose() * k;
+            add_h(h, j, j, &kk);
+            add_h(h, j + 1, j + 1, &kk);
+            add_h(h, j + 1, j, &-kk);
+        }
+        // Bending.
+        for j in 1..n - 1 {
+            let a = x[j] - x[j - 1];
+            let b = x[j + 1] - x[j];
+            let (kb, da, db) = curvature_binormal(&a, &b);
+            let w = self.bend_stiffness[j] / self.voronoi(j);
+            let r = kb - self.rest_kappa[j];
+            // Jacobians with respect to nodes j−1, j, j+1.
+            let jac = [-da, da - db, db];
+            for (m, jm) in jac.iter().enumerate() {
+                add_g(g, j - 1 + m, &(jm.transpose() * r * w));
+            }
+            for (m, jm) in jac.iter().enumerate() {
+                for (q, jq) in jac.iter().enumerate().take(m + 1) {
+                    add_h(h, j - 1 + m, j - 1 + q, &(jm.transpose() * jq * w));
+                }
+            }
+        }
+        // Contact and friction.
+        if let Some(c) = contact {
+            for j in f..n {
+                let q = c.lumen.query(&x[j], self.radius[j]);
+                if q.penetration > 0.0 {
+                    add_g(g, j, &(q.normal * (c.stiffness * q.penetration)));
+                    add_h(h, j, j, &(q.normal * q.normal.transpose() * c.stiffness));
+                }
+                let w = ws.friction_w[j];
+                if w > 0.0 {
+                    let nn = ws.friction_n[j];
+                    let p = nalgebra::Matrix3::identity() - nn * nn.transpose();
+                    let u = x[j] - slip_ref[j];
+                    add_g(g, j, &(p * u * w));
+                    add_h(h, j, j, &(p * w));
+                }
+            }
+        }
+        for (i, fo) in &loads.forces {
+            add_g(g, *i, &-fo);
+        }
+        if let Some(m) = &loads.end_moment {
+            let (_, grad) = end_angle(&(x[n - 1] - x[n - 2]), m);
+            add_g(g, n - 1, &(-grad * m.moment));
+            add_g(g, n - 2, &(grad * m.moment));
+        }
+    }
+}
