@@ -7,8 +7,12 @@
 //! radius is the median distance to the mesh along `rays` rays in the plane perpendicular to
 //! the centreline (parry's BVH ray cast). The median ignores rays that escape into side
 //! branches or open vessel ends. Where fewer than half the rays hit within
-//! 3 × Slicer radius + 5 mm (open ends, mesh gaps) the Slicer radius is kept; the result is
-//! clamped to 0.5–3 × the Slicer radius and smoothed with a 5-point running median.
+//! 3 × Slicer radius + 5 mm (open ends, mesh gaps) the Slicer radius is kept. The Slicer
+//! radius is a lower bound (the inscribed sphere lies inside the lumen by construction; rays
+//! near a bifurcation can hit the carina), so the result is clamped to 1–3 × the Slicer
+//! radius and smoothed with a 5-point running median. At a junction the joining end takes
+//! the smaller of its own and its parent's radius there, so a branch's end sphere never
+//! bulges out of the vessel it joins (a pocket that would trap a device tip).
 
 use parry3d::math::Vector;
 use parry3d::query::{Ray, RayCast};
@@ -63,7 +67,7 @@ pub(crate) fn mesh_radii(branch: &Branch, mesh: &TriMesh, rays: usize) -> Vec<f6
                 return r0;
             }
             hits.sort_by(f64::total_cmp);
-            hits[hits.len() / 2].clamp(0.5 * r0, 3.0 * r0)
+            hits[hits.len() / 2].clamp(r0, 3.0 * r0)
         })
         .collect();
     (0..n)

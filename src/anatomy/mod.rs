@@ -253,6 +253,16 @@ impl Anatomy {
     ) -> Result<Self, AnatomyError> {
         branches.sort_by(|a, b| a.name.cmp(&b.name));
         let junctions = find_junctions(&branches, config.junction_tolerance_mm);
+        if config.lumen.radius == RadiusSource::Mesh {
+            for j in &junctions {
+                let o = &j.onto;
+                let ro = &branches[o.branch].radii;
+                let parent_r = ro[o.segment] * (1.0 - o.t) + ro[o.segment + 1] * o.t;
+                let b = &mut branches[j.branch];
+                let k = if j.at_end { b.radii.len() - 1 } else { 0 };
+                b.radii[k] = b.radii[k].min(parent_r);
+            }
+        }
         let graph = graph::Graph::build(&branches, &junctions);
         let fluoro =
             Fluoro::from_degrees(config.fluoroscopy.rot_z_deg, config.fluoroscopy.rot_x_deg);

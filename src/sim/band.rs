@@ -57,6 +57,14 @@ impl BandMatrix {
         }
     }
 
+    /// Overwrites this matrix with `other` (same bandwidth), reusing the allocation.
+    pub fn copy_from(&mut self, other: &BandMatrix) {
+        self.n = other.n;
+        self.bw = other.bw;
+        self.data.clear();
+        self.data.extend_from_slice(&other.data);
+    }
+
     /// Adds `v` to every diagonal entry.
     pub fn add_diagonal(&mut self, v: &[f64]) {
         for (i, d) in v.iter().enumerate().take(self.n) {

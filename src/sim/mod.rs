@@ -1,5 +1,659 @@
 //! Simulation of the coaxial guidewire + catheter in the rigid vessel lumen.
+//!
+//! Model (quasi-static, one equilibrium solve per substep; see [`rod`] for the mechanics):
+//! - **Coaxial rod.** As BeamAdapter's InterventionalRadiologyController does, the two devices
+//!   share one centreline parametrised by the arc length `s` from the insertion point. Where
+//!   both are present (s ≤ both inserted lengths) the section is one rod with the summed
+//!   bending stiffness, the stiffness-weighted rest curvature of the two devices and the
+//!   catheter's outer radius for contact; beyond the trailing tip only the leading device
+//!   remains. Either device can lead; the wire can be withdrawn into the catheter and pushed
+//!   out again.
+//! - **Actuation.** Each device's proximal end is pushed (inserted length L, mm) and rotated
+//!   (θ, rad) at the commanded speeds, clamped to the configured limits, for `1/control_hz`
+//!   seconds split into `substeps`. L ≥ 0: a device cannot be pulled back past the insertion
+//!   point. The rod is clamped at the insertion point along the insertion direction (a ghost
+//!   edge outside the body fixes the tangent, like an introducer sheath).
+//! - **Pushing.** Each substep the centreline is resampled (dense, 1 mm, near both tips;
+//!   up to 4 mm along the body), kept where it was and extended at the leading tip along its
+//!   tangent by the inserted length, then relaxed to equilibrium. Friction acts on each
+//!   node's material displacement: the outermost device's material at `s` came from
+//!   `s − ΔL` on the previous centreline, so sliding against the wall costs μ·F_n.
+//! - **Torsion** is assumed rigid (torque transmitted fully, as for torque-able wires): the
+//!   tip's bending plane is the parallel-transported (Bishop) frame from the insertion point,
+//!   rotated by θ. Friction torque is not modelled.
+//! - **Contact**: every node with the lumen wall (penalty, [`crate::lumen`]), with Coulomb
+//!   friction; the per-node normal force (N) is kept for safety metrics.
+//! - Numerical trouble never panics: [`Simulator::step`] returns a [`SimError`].
 
 pub mod band;
+pub mod device;
 pub mod rod;
 pub mod validate;
+
+use std::path::Path;
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use crate::anatomy::{Anatomy, Vec3};
+use crate::lumen::Lumen;
+
+pub use device::{DeviceConfig, DeviceError};
+use rod::{Contact, Loads, Rod, SolveError, SolverParams, Workspace};
+
+/// Simulator settings (`configs/sim.toml`). Units: mm, s, rad, N.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    pub control_hz: f64,
+    pub max_translation_mm_s: f64,
+    pub max_rotation_rad_s: f64,
+    pub substeps: usize,
+    pub iterations_per_substep: usize,
+    pub friction: f64,
+    pub contact_stiffness_n_per_mm: f64,
+    pub axial_stiffness_n: f64,
+    pub initial_insertion_mm: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            control_hz: 7.5,
+            max_translation_mm_s: 40.0,
+            max_rotation_rad_s: std::f64::consts::PI,
+            substeps: 3,
+            iterations_per_substep: 10,
+            friction: 0.1,
+            contact_stiffness_n_per_mm: 50.0,
+            axial_stiffness_n: 200.0,
+            initial_insertion_mm: 10.0,
+        }
+    }
+}
+
+impl SimConfig {
+    pub fn load(path: &Path) -> Result<Self, DeviceError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| DeviceError::Io {
+            path: name.clone(),
+            source,
+        })?;
+        let cfg: SimConfig = toml::from_str(&text).map_err(|e| DeviceError::Invalid {
+            path: name.clone(),
+            message: e.message().to_string(),
+        })?;
+        if !(cfg.control_hz > 0.0 && cfg.substeps >= 1 && cfg.iterations_per_substep >= 1) {
+            return Err(DeviceError::Invalid {
+                path: name,
+                message: "need control_hz > 0, substeps >= 1, iterations_per_substep >= 1".into(),
+            });
+        }
+        Ok(cfg)
+    }
+}
+
+/// Which device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeviceId {
+    Guidewire = 0,
+    Catheter = 1,
+}
+
+impl DeviceId {
+    pub const BOTH: [DeviceId; 2] = [DeviceId::Guidewire, DeviceId::Catheter];
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// Proximal command for one device: translation (mm/s) and rotation (rad/s) speeds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Actuation {
+    pub translation_mm_s: f64,
+    pub rotation_rad_s: f64,
+}
+
+/// A step could not be simulated.
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
+pub enum SimError {
+    #[error("action is not finite: {0:?}")]
+    NonFiniteAction([Actuation; 2]),
+    #[error("simulation failed at substep {substep}: {source}")]
+    Solve {
+        substep: usize,
+        #[source]
+        source: SolveError,
+    },
+}
+
+/// What one control step did.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StepStats {
+    pub substeps: usize,
+    pub iterations: usize,
+    /// Substeps whose solve met the force tolerance within the iteration budget.
+    pub converged_substeps: usize,
+    /// Largest per-node wall normal force during the step (N).
+    pub max_normal_force: f64,
+}
+
+/// Length of the ghost edge outside the body that clamps the tangent (mm).
+const GHOST_MM: f64 = 2.0;
+
+/// The coaxial guidewire + catheter in one anatomy.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    lumen: Arc<Lumen>,
+    insertion: Vec3,
+    direction: Vec3,
+    devices: [DeviceConfig; 2],
+    cfg: SimConfig,
+    inserted: [f64; 2],
+    rotation: [f64; 2],
+    /// Arc coordinate of each node (mm): node 0 is the ghost at −2 mm, node 1 the insertion.
+    s: Vec<f64>,
+    rod: Rod,
+    ws: Workspace,
+    params: SolverParams,
+    normal_force: Vec<f64>,
+    time: f64,
+}
+
+impl Simulator {
+    /// A simulator for `anatomy` with the two devices (guidewire, catheter).
+    pub fn new(
+        anatomy: &Anatomy,
+        lumen: Arc<Lumen>,
+        guidewire: DeviceConfig,
+        catheter: DeviceConfig,
+        cfg: SimConfig,
+    ) -> Self {
+        let params = SolverParams {
+            axial_stiffness: cfg.axial_stiffness_n,
+            max_iterations: cfg.iterations_per_substep,
+            force_tolerance: 1e-3,
+            max_step: 0.5,
+        };
+        // The devices enter through a sheath on the centreline, aligned with the vessel: the
+        // centreline point nearest the configured insertion point, along the centreline
+        // tangent in the configured direction's sense.
+        let pos = anatomy.insertion.pos;
+        let branch = &anatomy.branches[pos.branch];
+        let tangent = (branch.points[pos.segment + 1] - branch.points[pos.segment]).normalize();
+        let direction = if tangent.dot(&anatomy.insertion.direction) >= 0.0 {
+            tangent
+        } else {
+            -tangent
+        };
+        let mut sim = Simulator {
+            lumen,
+            insertion: anatomy.position(&pos),
+            direction,
+            devices: [guidewire, catheter],
+            cfg,
+            inserted: [0.0; 2],
+            rotation: [0.0; 2],
+            s: Vec::new(),
+            rod: Rod::default(),
+            ws: Workspace::default(),
+            params,
+            normal_force: Vec::new(),
+            time: 0.0,
+        };
+        sim.reset();
+        sim
+    }
+
+    /// Both devices back to the initial insertion, straight along the insertion direction,
+    /// rotation zero, then relaxed (the shaped tips take their rest shape).
+    pub fn reset(&mut self) {
+        let l0 = self.cfg.initial_insertion_mm.max(0.0);
+        self.inserted = [
+            l0.min(self.devices[0].length_mm),
+            l0.min(self.devices[1].length_mm),
+        ];
+        self.rotation = [0.0; 2];
+        self.time = 0.0;
+        self.s = self.sample();
+        self.rod.x = self
+            .s
+            .iter()
+            .map(|&s| self.insertion + self.direction * s)
+            .collect();
+        self.update_material();
+        let slip_ref = self.rod.x.clone();
+        let mut params = self.params;
+        params.max_iterations = 50;
+        let contact = Contact {
+            lumen: &self.lumen,
+            stiffness: self.cfg.contact_stiffness_n_per_mm,
+            friction: 0.0,
+            slip_epsilon: 0.01,
+        };
+        let _ = self.rod.solve(
+            &Loads::default(),
+            Some(&contact),
+            &slip_ref,
+            &params,
+            &mut self.ws,
+        );
+        self.normal_force = self.ws.normal_force.clone();
+    }
+
+    /// Advances one control step (1 / control_hz seconds).
+    pub fn step(&mut self, act: [Actuation; 2]) -> Result<StepStats, SimError> {
+        if act
+            .iter()
+            .any(|a| !(a.translation_mm_s.is_finite() && a.rotation_rad_s.is_finite()))
+        {
+            return Err(SimError::NonFiniteAction(act));
+        }
+        let dt = 1.0 / self.cfg.control_hz / self.cfg.substeps as f64;
+        let v: [f64; 2] = [0, 1].map(|i| {
+            act[i].translation_mm_s.clamp(
+                -self.cfg.max_translation_mm_s,
+                self.cfg.max_translation_mm_s,
+            )
+        });
+        let w: [f64; 2] = [0, 1].map(|i| {
+            act[i]
+                .rotation_rad_s
+                .clamp(-self.cfg.max_rotation_rad_s, self.cfg.max_rotation_rad_s)
+        });
+        let mut stats = StepStats::default();
+        for sub in 0..self.cfg.substeps {
+            let old_s = std::mem::take(&mut self.s);
+            let old_x = std::mem::take(&mut self.rod.x);
+            let mut moved = [0.0; 2];
+            for i in 0..2 {
+                let l = (self.inserted[i] + v[i] * dt).clamp(0.0, self.devices[i].length_mm);
+                moved[i] = l - self.inserted[i];
+                self.inserted[i] = l;
+                self.rotation[i] += w[i] * dt;
+            }
+            self.s = self.sample();
+            let (p, d) = (self.insertion, self.direction);
+            self.rod.x = follow_curve(&old_x, &self.s, p, d);
+            self.update_material();
+            // Predictor, beyond the old tip: extend along the tip tangent, sliding along the
+            // wall where the extension would enter it (edge lengths stay exact).
+            let old_tip = old_s.last().copied().unwrap_or(0.0);
+            for j in 2..self.s.len() {
+                if self.s[j] <= old_tip + 1e-9 {
+                    continue;
+                }
+                let prev = self.rod.x[j - 1];
+                let h = self.s[j] - self.s[j - 1];
+                let mut dir = (self.rod.x[j] - prev).try_normalize(1e-12).unwrap_or(d);
+                for _ in 0..3 {
+                    let candidate = prev + dir * h;
+                    let q = self.lumen.query(&candidate, self.rod.radius[j]);
+                    if q.penetration <= 0.0 {
+                        break;
+                    }
+                    dir = (candidate - q.normal * q.penetration - prev)
+                        .try_normalize(1e-9)
+                        .unwrap_or(dir);
+                }
+                let shift = prev + dir * h - self.rod.x[j];
+                for x in &mut self.rod.x[j..] {
+                    *x += shift;
+                }
+            }
+            self.update_material();
+            // Material position of each node at the previous substep (for friction): the
+            // outermost device present there slid by its own insertion change.
+            let slip_ref: Vec<Vec3> = self
+                .s
+                .iter()
+                .map(|&s| {
+                    let outer = if s <= self.inserted[1] { 1 } else { 0 };
+                    interpolate(&old_s, &old_x, s - moved[outer], p, d)
+                })
+                .collect();
+            let contact = Contact {
+                lumen: &self.lumen,
+                stiffness: self.cfg.contact_stiffness_n_per_mm,
+                friction: self.cfg.friction,
+                slip_epsilon: 0.01,
+            };
+            let report = self
+                .rod
+                .solve(
+                    &Loads::default(),
+                    Some(&contact),
+                    &slip_ref,
+                    &self.params,
+                    &mut self.ws,
+                )
+                .map_err(|source| SimError::Solve {
+                    substep: sub,
+                    source,
+                })?;
+            if self
+                .rod
+                .x
+                .iter()
+                .any(|x| !(x.x.is_finite() && x.y.is_finite() && x.z.is_finite()))
+            {
+                return Err(SimError::Solve {
+                    substep: sub,
+                    source: SolveError::NonFinite {
+                        iteration: report.iterations,
+                    },
+                });
+            }
+            stats.substeps += 1;
+            stats.iterations += report.iterations;
+            stats.converged_substeps += report.converged as usize;
+            let fmax = self.ws.normal_force.iter().copied().fold(0.0, f64::max);
+            stats.max_normal_force = stats.max_normal_force.max(fmax);
+        }
+        self.normal_force.clone_from(&self.ws.normal_force);
+        self.time += 1.0 / self.cfg.control_hz;
+        Ok(stats)
+    }
+
+    /// Node arc coordinates for the current inserted lengths (ascending, ghost first).
+    fn sample(&self) -> Vec<f64> {
+        let tip = self.inserted[0].max(self.inserted[1]);
+        let spacing = |s: f64| {
+            let f = |d: f64| {
+                if d < 25.0 {
+                    1.0
+                } else {
+                    (1.0 + 3.0 * (d - 25.0) / 75.0).min(4.0)
+                }
+            };
+            f((self.inserted[0] - s).abs()).min(f((self.inserted[1] - s).abs()))
+        };
+        let mut out = Vec::new();
+        if tip > 0.05 {
+            out.push(tip);
+            let mut s = tip;
+            loop {
+                let h = spacing(s);
+                let next = s - h;
+                if next <= 0.3 * h {
+                    break;
+                }
+                out.push(next);
+                s = next;
+            }
+        }
+        out.push(0.0);
+        out.push(-GHOST_MM);
+        out.reverse();
+        out
+    }
+
+    /// Rest lengths, stiffness, radius and rest curvature of every node for the current
+    /// sampling, inserted lengths and rotations.
+    fn update_material(&mut self) {
+        let n = self.s.len();
+        let ei = [
+            self.devices[0].bending_stiffness(),
+            self.devices[1].bending_stiffness(),
+        ];
+        let rad = [
+            self.devices[0].outer_radius(),
+            self.devices[1].outer_radius(),
+        ];
+        self.rod.fixed = 2;
+        self.rod.rest_len = self.s.windows(2).map(|w| w[1] - w[0]).collect();
+        self.rod.bend_stiffness.clear();
+        self.rod.radius.clear();
+        self.rod.rest_kappa.clear();
+        let x = &self.rod.x;
+        // Bishop frame: reference direction transported along the edges from the base.
+        let mut u = any_perpendicular(&self.direction);
+        let mut prev_t = self.direction;
+        for j in 0..n {
+            let present = [0, 1].map(|i| self.s[j] <= self.inserted[i] + 1e-9);
+            let stiff: f64 = (0..2).filter(|&i| present[i]).map(|i| ei[i]).sum();
+            let r = (0..2)
+                .filter(|&i| present[i])
+                .map(|i| rad[i])
+                .fold(0.0, f64::max);
+            self.rod
+                .bend_stiffness
+                .push(if stiff > 0.0 { stiff } else { ei[0].min(ei[1]) });
+            self.rod
+                .radius
+                .push(if r > 0.0 { r } else { rad[0].min(rad[1]) });
+            if j == 0 || j + 1 >= n {
+                self.rod.rest_kappa.push(Vec3::zeros());
+                continue;
+            }
+            let t0 = (x[j] - x[j - 1]).normalize();
+            let t1 = (x[j + 1] - x[j]).normalize();
+            let t = (t0 + t1).try_normalize(1e-12).unwrap_or(t1);
+            u = transport(&u, &prev_t, &t);
+            prev_t = t;
+            let v = t.cross(&u);
+            // Stiffness-weighted rest curvature vector (1/mm) in the normal plane.
+            let mut kvec = Vec3::zeros();
+            for i in 0..2 {
+                if present[i] {
+                    let k = self.devices[i].rest_curvature(self.inserted[i] - self.s[j]);
+                    if k > 0.0 {
+                        let (c, sn) = (self.rotation[i].cos(), self.rotation[i].sin());
+                        kvec += (u * c + v * sn) * (k * ei[i]);
+                    }
+                }
+            }
+            kvec /= stiff.max(1e-12);
+            let voronoi = if j == 1 {
+                0.5 * self.rod.rest_len[1.min(n - 2)]
+            } else {
+                0.5 * (self.rod.rest_len[j - 1] + self.rod.rest_len[j])
+            };
+            let phi = voronoi * kvec.norm();
+            let kb = if phi > 0.0 {
+                t.cross(&kvec).normalize() * (2.0 * (0.5 * phi).tan())
+            } else {
+                Vec3::zeros()
+            };
+            self.rod.rest_kappa.push(kb);
+        }
+    }
+
+    // ---- read-out ----
+
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+
+    pub fn device(&self, d: DeviceId) -> &DeviceConfig {
+        &self.devices[d.index()]
+    }
+
+    /// Inserted length of a device (mm).
+    pub fn inserted(&self, d: DeviceId) -> f64 {
+        self.inserted[d.index()]
+    }
+
+    /// Proximal rotation of a device (rad).
+    pub fn rotation(&self, d: DeviceId) -> f64 {
+        self.rotation[d.index()]
+    }
+
+    /// Simulated time since reset (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// The point of a device `from_tip` mm behind its tip (along the shared centreline).
+    pub fn point_from_tip(&self, d: DeviceId, from_tip: f64) -> Vec3 {
+        interpolate(
+            &self.s,
+            &self.rod.x,
+            self.inserted[d.index()] - from_tip,
+            self.insertion,
+            self.direction,
+        )
+    }
+
+    /// Tip position of a device (mm).
+    pub fn tip(&self, d: DeviceId) -> Vec3 {
+        self.point_from_tip(d, 0.0)
+    }
+
+    /// The device's inserted part as a polyline from the insertion point to its tip.
+    pub fn device_points(&self, d: DeviceId) -> Vec<Vec3> {
+        let l = self.inserted[d.index()];
+        let mut pts: Vec<Vec3> = self
+            .s
+            .iter()
+            .zip(&self.rod.x)
+            .filter(|(s, _)| **s >= 0.0 && **s < l)
+            .map(|(_, x)| *x)
+            .collect();
+        pts.push(self.tip(d));
+        pts
+    }
+
+    /// All nodes of the shared centreline (mm), ghost first.
+    pub fn nodes(&self) -> &[Vec3] {
+        &self.rod.x
+    }
+
+    /// Arc coordinate of each node (mm).
+    pub fn arcs(&self) -> &[f64] {
+        &self.s
+    }
+
+    /// Wall normal force on each node after the last step (N).
+    pub fn normal_forces(&self) -> &[f64] {
+        &self.normal_force
+    }
+
+    /// Largest wall normal force on any node after the last step (N).
+    pub fn max_normal_force(&self) -> f64 {
+        self.normal_force.iter().copied().fold(0.0, f64::max)
+    }
+
+    /// Signed distance of every node's surface beyond the wall (mm; > 0 = outside).
+    pub fn max_wall_excursion(&self) -> f64 {
+        self.rod
+            .x
+            .iter()
+            .zip(&self.rod.radius)
+            .skip(2)
+            .map(|(x, r)| self.lumen.query(x, *r).penetration)
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// Distance of every node's centre beyond the wall (mm; > 0 = the node is outside).
+    pub fn max_node_outside(&self) -> f64 {
+        self.rod
+            .x
+            .iter()
+            .skip(2)
+            .map(|x| self.lumen.signed_distance(x).0)
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+}
+
+/// New node positions for arc coordinates `arcs` that keep every edge at its rest length
+/// (so the predictor has no stretch): node 0 and 1 on the insertion line, then each next node
+/// is the first point ahead on the previous centreline `old` at exactly the edge length from
+/// the last one, continuing straight along the last edge beyond the old tip.
+fn follow_curve(old: &[Vec3], arcs: &[f64], insertion: Vec3, direction: Vec3) -> Vec<Vec3> {
+    let mut out = Vec::with_capacity(arcs.len());
+    out.push(insertion + direction * arcs[0]);
+    if arcs.len() < 2 {
+        return out;
+    }
+    out.push(insertion + direction * arcs[1]);
+    // Walk the old polyline from the insertion node (index 1): segment k = old[k]..old[k+1].
+    let mut k = 1usize;
+    let mut t = 0.0f64;
+    for j in 2..arcs.len() {
+        let h = arcs[j] - arcs[j - 1];
+        let c = out[j - 1];
+        let next = loop {
+            let (a, b) = if k + 1 < old.len() {
+                (old[k], old[k + 1])
+            } else {
+                // Beyond the old tip: a ray along the last edge.
+                let last = old.len() - 1;
+                let dir = if last >= 1 {
+                    (old[last] - old[last - 1])
+                        .try_normalize(1e-12)
+                        .unwrap_or(direction)
+                } else {
+                    direction
+                };
+                (old[last], old[last] + dir * (h + 1.0) * 2.0)
+            };
+            // Solve |a + τ(b − a) − c| = h for the largest τ ∈ [t, 1] (moving forward).
+            let ab = b - a;
+            let ac = a - c;
+            let qa = ab.norm_squared();
+            let qb = 2.0 * ab.dot(&ac);
+            let qc = ac.norm_squared() - h * h;
+            let disc = qb * qb - 4.0 * qa * qc;
+            if qa > 0.0 && disc >= 0.0 {
+                let tau = (-qb + disc.sqrt()) / (2.0 * qa);
+                if tau >= t - 1e-12 && tau <= 1.0 {
+                    t = tau;
+                    break a + ab * tau;
+                }
+            }
+            if k + 1 < old.len() {
+                k += 1;
+                t = 0.0;
+            } else {
+                // Numerically no hit on the ray (should not happen): step straight ahead.
+                break c + (b - a).normalize() * h;
+            }
+        };
+        out.push(next);
+    }
+    out
+}
+
+/// Position at arc coordinate `s` on a sampled centreline: linear between nodes, straight
+/// along the insertion line before it (s < first node) and along the last edge beyond the tip.
+fn interpolate(arcs: &[f64], x: &[Vec3], s: f64, insertion: Vec3, direction: Vec3) -> Vec3 {
+    let n = arcs.len();
+    if n < 2 || s <= arcs[0] {
+        return insertion + direction * s;
+    }
+    if s >= arcs[n - 1] {
+        let t = (x[n - 1] - x[n - 2])
+            .try_normalize(1e-12)
+            .unwrap_or(direction);
+        return x[n - 1] + t * (s - arcs[n - 1]);
+    }
+    let k = arcs.partition_point(|&a| a <= s).clamp(1, n - 1);
+    let (a, b) = (arcs[k - 1], arcs[k]);
+    let t = if b > a { (s - a) / (b - a) } else { 0.0 };
+    x[k - 1] * (1.0 - t) + x[k] * t
+}
+
+fn any_perpendicular(u: &Vec3) -> Vec3 {
+    let helper = if u.z.abs() < 0.9 {
+        Vec3::z()
+    } else {
+        Vec3::x()
+    };
+    u.cross(&helper).normalize()
+}
+
+/// Parallel transport of `u` (⊥ `from`) to be ⊥ `to`: the minimal rotation taking `from` to `to`.
+fn transport(u: &Vec3, from: &Vec3, to: &Vec3) -> Vec3 {
+    let axis = from.cross(to);
+    let s = axis.norm();
+    let c = from.dot(to);
+    if s < 1e-12 {
+        return (u - to * to.dot(u)).try_normalize(1e-12).unwrap_or(*u);
+    }
+    let k = axis / s;
+    // Rodrigues' rotation by the angle between from and to.
+    let r = u * c + k.cross(u) * s + k * k.dot(u) * (1.0 - c);
+    (r - to * to.dot(&r)).normalize()
+}

@@ -125,6 +125,12 @@ pub struct Workspace {
     trial: Vec<Vec3>,
     friction_w: Vec<f64>,
     friction_n: Vec<Vec3>,
+    /// Wall query at the current iterate: penetration (mm), normal, and where it was taken.
+    contact_pen: Vec<f64>,
+    contact_normal: Vec<Vec3>,
+    contact_at: Vec<Vec3>,
+    factor: BandMatrix,
+    diag: Vec<f64>,
     /// Normal contact force per node at the solution (N).
     pub normal_force: Vec<f64>,
 }
@@ -138,6 +144,11 @@ impl Default for Workspace {
             trial: Vec::new(),
             friction_w: Vec::new(),
             friction_n: Vec::new(),
+            contact_pen: Vec::new(),
+            contact_normal: Vec::new(),
+            contact_at: Vec::new(),
+            factor: BandMatrix::new(0, 8),
+            diag: Vec::new(),
             normal_force: Vec::new(),
         }
     }
@@ -220,9 +231,14 @@ impl Rod {
         }
         if let Some(c) = contact {
             for j in self.fixed..n {
-                let pen = c.lumen.query(&x[j], self.radius[j]).penetration;
-                if pen > 0.0 {
-                    e += 0.5 * c.stiffness * pen * pen;
+                // Distances are 1-Lipschitz: a node that moved less than its clearance at the
+                // last query cannot penetrate, so it needs no new query.
+                let moved = (x[j] - ws.contact_at[j]).norm();
+                if ws.contact_pen[j] + moved > 0.0 {
+                    let pen = c.lumen.query(&x[j], self.radius[j]).penetration;
+                    if pen > 0.0 {
+                        e += 0.5 * c.stiffness * pen * pen;
+                    }
                 }
                 if ws.friction_w[j] > 0.0 {
                     let u = x[j] - slip_ref[j];
@@ -261,6 +277,12 @@ impl Rod {
         ws.friction_w.resize(n, 0.0);
         ws.friction_n.clear();
         ws.friction_n.resize(n, Vec3::zeros());
+        ws.contact_pen.clear();
+        ws.contact_pen.resize(n, f64::NEG_INFINITY);
+        ws.contact_normal.clear();
+        ws.contact_normal.resize(n, Vec3::zeros());
+        ws.contact_at.clear();
+        ws.contact_at.extend_from_slice(&self.x);
         if nf == 0 {
             return Ok(SolveReport {
                 iterations: 0,
@@ -276,6 +298,9 @@ impl Rod {
             if let Some(c) = contact {
                 for j in self.fixed..n {
                     let q = c.lumen.query(&self.x[j], self.radius[j]);
+                    ws.contact_pen[j] = q.penetration;
+                    ws.contact_normal[j] = q.normal;
+                    ws.contact_at[j] = self.x[j];
                     let fn_ = c.stiffness * q.penetration.max(0.0);
                     ws.normal_force[j] = fn_;
                     if fn_ > 0.0 && c.friction > 0.0 {
@@ -305,19 +330,21 @@ impl Rod {
                 });
             }
             let e0 = self.energy(&self.x, loads, contact, slip_ref, ws, params);
-            let diag: Vec<f64> = (0..dof).map(|i| ws.h.get(i, i)).collect();
+            ws.diag.clear();
+            ws.diag.extend((0..dof).map(|i| ws.h.get(i, i)));
             let mut accepted = false;
             for _attempt in 0..12 {
-                let mut m = ws.h.clone();
-                let damp: Vec<f64> = diag.iter().map(|d| lambda * d.max(1e-9) + 1e-12).collect();
-                m.add_diagonal(&damp);
-                if !m.cholesky() {
+                ws.factor.copy_from(&ws.h);
+                for (i, d) in ws.diag.iter().enumerate() {
+                    ws.factor.add(i, i, lambda * d.max(1e-9) + 1e-12);
+                }
+                if !ws.factor.cholesky() {
                     lambda *= 10.0;
                     continue;
                 }
                 ws.step.clear();
                 ws.step.extend(ws.g.iter().map(|v| -v));
-                m.solve_in_place(&mut ws.step);
+                ws.factor.solve_in_place(&mut ws.step);
                 // Limit the largest node displacement.
                 let biggest = (0..nf)
                     .map(|k| {
@@ -451,10 +478,10 @@ impl Rod {
         // Contact and friction.
         if let Some(c) = contact {
             for j in f..n {
-                let q = c.lumen.query(&x[j], self.radius[j]);
-                if q.penetration > 0.0 {
-                    add_g(g, j, &(q.normal * (c.stiffness * q.penetration)));
-                    add_h(h, j, j, &(q.normal * q.normal.transpose() * c.stiffness));
+                let (pen, normal) = (ws.contact_pen[j], ws.contact_normal[j]);
+                if pen > 0.0 {
+                    add_g(g, j, &(normal * (c.stiffness * pen)));
+                    add_h(h, j, j, &(normal * normal.transpose() * c.stiffness));
                 }
                 let w = ws.friction_w[j];
                 if w > 0.0 {

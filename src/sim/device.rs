@@ -1,0 +1,100 @@
+//! Device models (guidewire, catheter): geometry, stiffness and tip shape, loaded from TOML.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// One elongated device, as in `configs/devices/*.toml`. Units: mm, MPa, rad.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeviceConfig {
+    pub name: String,
+    pub outer_diameter_mm: f64,
+    /// 0 for a solid wire.
+    pub inner_diameter_mm: f64,
+    pub youngs_modulus_mpa: f64,
+    /// Usable length: the most that can be inserted (mm).
+    pub length_mm: f64,
+    /// Rest curvature radius of the shaped distal tip (mm).
+    pub tip_radius_mm: f64,
+    /// Total turning angle of the shaped tip (rad); the curved part is radius × angle long.
+    pub tip_angle_rad: f64,
+}
+
+/// A device config could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum DeviceError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: invalid device config: {message}")]
+    Invalid { path: String, message: String },
+}
+
+impl DeviceConfig {
+    pub fn load(path: &Path) -> Result<Self, DeviceError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| DeviceError::Io {
+            path: name.clone(),
+            source,
+        })?;
+        let cfg: DeviceConfig = toml::from_str(&text).map_err(|e| DeviceError::Invalid {
+            path: name.clone(),
+            message: e.message().to_string(),
+        })?;
+        let positive = [
+            ("outer_diameter_mm", cfg.outer_diameter_mm),
+            ("youngs_modulus_mpa", cfg.youngs_modulus_mpa),
+            ("length_mm", cfg.length_mm),
+            ("tip_radius_mm", cfg.tip_radius_mm),
+        ];
+        for (field, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(DeviceError::Invalid {
+                    path: name,
+                    message: format!("`{field}` must be a positive number, found {v}"),
+                });
+            }
+        }
+        if !(cfg.inner_diameter_mm >= 0.0 && cfg.inner_diameter_mm < cfg.outer_diameter_mm) {
+            return Err(DeviceError::Invalid {
+                path: name,
+                message: "`inner_diameter_mm` must be in [0, outer_diameter_mm)".into(),
+            });
+        }
+        if !(cfg.tip_angle_rad.is_finite() && cfg.tip_angle_rad >= 0.0) {
+            return Err(DeviceError::Invalid {
+                path: name,
+                message: "`tip_angle_rad` must be a non-negative number".into(),
+            });
+        }
+        Ok(cfg)
+    }
+
+    /// Bending stiffness EI (N·mm²) of the annular cross-section: E π (D⁴ − d⁴) / 64.
+    pub fn bending_stiffness(&self) -> f64 {
+        let (d_o, d_i) = (self.outer_diameter_mm, self.inner_diameter_mm);
+        self.youngs_modulus_mpa * std::f64::consts::PI * (d_o.powi(4) - d_i.powi(4)) / 64.0
+    }
+
+    pub fn outer_radius(&self) -> f64 {
+        0.5 * self.outer_diameter_mm
+    }
+
+    /// Length of the curved tip (mm).
+    pub fn tip_length(&self) -> f64 {
+        self.tip_radius_mm * self.tip_angle_rad
+    }
+
+    /// Rest curvature (1/mm) at a distance `from_tip` (mm) behind the tip.
+    pub fn rest_curvature(&self, from_tip: f64) -> f64 {
+        if from_tip >= 0.0 && from_tip <= self.tip_length() {
+            1.0 / self.tip_radius_mm
+        } else {
+            0.0
+        }
+    }
+}
