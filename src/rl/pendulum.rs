@@ -63,6 +63,14 @@ impl Pendulum {
         o
     }
 
+    /// Sets `(θ, θ̇)` (rad, rad/s) and the step counter to zero; returns the observation.
+    pub fn set_state(&mut self, theta: f64, theta_dot: f64) -> Vec<f32> {
+        self.theta = theta;
+        self.theta_dot = theta_dot;
+        self.t = 0;
+        self.obs()
+    }
+
     /// Current `(θ, θ̇)` in rad, rad/s.
     pub fn state(&self) -> (f64, f64) {
         (self.theta, self.theta_dot)

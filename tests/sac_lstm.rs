@@ -1,0 +1,191 @@
+//! SAC mechanics: LSTM embedder updates, embedder trained through Q1 only, determinism,
+//! policy / checkpoint save-load.
+
+use mtnav::nn::Module;
+use mtnav::rl::{
+    Control, EmbedderKind, Env, EpisodeReplay, Pendulum, PolicyModel, Sac, SacConfig, SeqBatch,
+    train,
+};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+
+fn small_lstm_cfg() -> SacConfig {
+    SacConfig {
+        total_steps: 600,
+        heatup_steps: 300,
+        hidden: vec![32, 32],
+        embedder: EmbedderKind::Lstm,
+        embedder_size: 16,
+        batch_size: 8,
+        seq_len: 4,
+        burn_in: 4,
+        eval_every: 0,
+        ..SacConfig::default()
+    }
+}
+
+fn filled_replay(no_vel: bool) -> EpisodeReplay {
+    let mut env = if no_vel {
+        Pendulum::no_velocity()
+    } else {
+        Pendulum::new()
+    };
+    let mut rp = EpisodeReplay::new(env.obs_dim(), 1, 10_000);
+    for e in 0..3u64 {
+        rp.start_episode(&env.reset(e));
+        for i in 0..200 {
+            let a = [((i as f32) * 0.37).sin()];
+            let st = env.step(&a);
+            rp.push(&a, st.reward as f32, &st.obs, st.terminated, st.truncated);
+        }
+    }
+    rp
+}
+
+fn flat(m: &dyn Module) -> Vec<f32> {
+    m.params().iter().flat_map(|p| p.to_flat()).collect()
+}
+
+#[test]
+fn lstm_sac_trains_and_is_deterministic() {
+    let cfg = small_lstm_cfg();
+    let run = || {
+        let mut env = Pendulum::no_velocity();
+        let mut agent = Sac::new(&cfg, env.obs_dim(), env.act_dim());
+        let mut last = None;
+        train(&mut agent, &mut env, |_, p| {
+            last = p.losses;
+            Control::Continue
+        });
+        (agent, last.expect("updates ran"))
+    };
+    let (a1, l1) = run();
+    let (a2, l2) = run();
+    assert_eq!(l1, l2, "same seed, same losses bit for bit");
+    assert_eq!(flat(&a1.embedder), flat(&a2.embedder));
+    for v in [l1.q1_loss, l1.q2_loss, l1.policy_loss, l1.alpha, l1.entropy] {
+        assert!(v.is_finite());
+    }
+    assert_eq!(a1.updates, 301);
+}
+
+/// Perturbing Q2 (not its target) must not change the embedder after an update: the
+/// embedder only receives gradient through the Q1 loss (Q2 and the policy read it detached).
+#[test]
+fn embedder_is_updated_only_through_q1() {
+    let cfg = small_lstm_cfg();
+    let rp = filled_replay(true);
+    let mut batch = SeqBatch::new();
+    rp.sample(
+        cfg.batch_size,
+        cfg.seq_len,
+        cfg.burn_in,
+        &mut StdRng::seed_from_u64(3),
+        &mut batch,
+    );
+
+    let mut base = Sac::new(&cfg, 2, 1);
+    let mut perturbed = base.clone();
+    for p in perturbed.q2.params_mut() {
+        for j in 0..p.value.ncols() {
+            for v in p.value.col_as_slice_mut(j) {
+                *v = 2.0 * *v + 0.1;
+            }
+        }
+    }
+    let emb0 = flat(&base.embedder);
+    let lb = base.update(&batch);
+    let lp = perturbed.update(&batch);
+    assert_ne!(lb.q2_loss, lp.q2_loss, "the perturbation matters for Q2");
+    assert_eq!(lb.q1_loss, lp.q1_loss);
+    assert_ne!(flat(&base.embedder), emb0, "the embedder was trained");
+    assert_eq!(
+        flat(&base.embedder),
+        flat(&perturbed.embedder),
+        "Q2 must not train the embedder"
+    );
+
+    // And changing Q1 does change the embedder update.
+    let mut q1p = Sac::new(&cfg, 2, 1);
+    for p in q1p.q1.params_mut() {
+        p.value[(0, 0)] += 0.5;
+    }
+    q1p.update(&batch);
+    assert_ne!(flat(&q1p.embedder), flat(&base.embedder));
+}
+
+#[test]
+fn policy_and_checkpoint_round_trip() {
+    let dir = std::env::temp_dir().join(format!("mtnav-sac-io-{}", std::process::id()));
+    let cfg = small_lstm_cfg();
+    let rp = filled_replay(true);
+    let mut agent = Sac::new(&cfg, 2, 1);
+    let mut batch = SeqBatch::new();
+    let mut rng = StdRng::seed_from_u64(4);
+    for _ in 0..3 {
+        rp.sample(
+            cfg.batch_size,
+            cfg.seq_len,
+            cfg.burn_in,
+            &mut rng,
+            &mut batch,
+        );
+        agent.update(&batch);
+    }
+    let ppath = dir.join("policy.safetensors");
+    agent.save_policy(&ppath).expect("save policy");
+    let model = PolicyModel::load(&ppath).expect("load policy");
+    // Same deterministic actions over an episode prefix (recurrent state included).
+    let mut env = Pendulum::no_velocity();
+    let mut obs = env.reset(7);
+    let (mut s1, mut s2) = (agent.initial_state(), model.initial_state());
+    for _ in 0..20 {
+        let a1 = agent.act(&obs, &mut s1, true, &mut rng);
+        let a2 = model.act(&obs, &mut s2, true, &mut rng);
+        assert_eq!(a1, a2);
+        assert!(a1[0].abs() <= 1.0);
+        obs = env.step(&a1).obs;
+    }
+
+    let cpath = dir.join("ckpt.safetensors");
+    agent.save_checkpoint(&cpath).expect("save ckpt");
+    let mut fresh = Sac::new(
+        &SacConfig {
+            seed: 99,
+            ..cfg.clone()
+        },
+        2,
+        1,
+    );
+    fresh.load_checkpoint(&cpath).expect("load ckpt");
+    assert_eq!(flat(&fresh.q1_target), flat(&agent.q1_target));
+    assert_eq!(flat(&fresh.embedder), flat(&agent.embedder));
+    assert_eq!(fresh.alpha(), agent.alpha());
+
+    // A checkpoint for a different architecture is refused with the file named.
+    let mut other = Sac::new(
+        &SacConfig {
+            hidden: vec![16],
+            ..cfg.clone()
+        },
+        2,
+        1,
+    );
+    let err = other.load_checkpoint(&cpath).expect_err("mismatch");
+    assert!(err.to_string().contains("ckpt.json"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn dense_embedder_option_runs() {
+    let cfg = SacConfig {
+        embedder: EmbedderKind::Mlp,
+        embedder_size: 16,
+        ..small_lstm_cfg()
+    };
+    let mut env = Pendulum::new();
+    let mut agent = Sac::new(&cfg, env.obs_dim(), env.act_dim());
+    let before = flat(&agent.embedder);
+    train(&mut agent, &mut env, |_, _| Control::Continue);
+    assert_ne!(flat(&agent.embedder), before);
+}

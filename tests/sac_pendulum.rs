@@ -1,0 +1,34 @@
+//! SAC with the MLP (identity) embedder learns Pendulum-v1 within a small budget.
+//!
+//! Budget: 6 000 environment steps (1 000 heat-up), critics/policy [64, 64], one update per
+//! step; about 10 s in release on 2 cores. Deterministic (seed 0): the final mean
+//! deterministic return over 10 held-out episodes must be ≥ −400 (random policy ≈ −1200).
+
+use mtnav::rl::{Control, Env, Pendulum, Sac, SacConfig, evaluate, train};
+
+#[test]
+fn sac_mlp_learns_pendulum() {
+    let cfg = SacConfig {
+        total_steps: 6_000,
+        hidden: vec![64, 64],
+        eval_every: 0,
+        ..SacConfig::default()
+    };
+    let mut env = Pendulum::new();
+    let mut agent = Sac::new(&cfg, env.obs_dim(), env.act_dim());
+    let before = evaluate(&agent, &mut Pendulum::new(), 10, 1_000_000).mean_return;
+    let summary = train(&mut agent, &mut env, |_, _| Control::Continue);
+    assert_eq!(summary.steps, 6_000);
+    assert_eq!(summary.updates, 5_001);
+    let after = evaluate(&agent, &mut Pendulum::new(), 10, 1_000_000);
+    eprintln!(
+        "Pendulum MLP: before {before:.1}, after {:.1} ± {:.1}",
+        after.mean_return, after.std_return
+    );
+    assert!(
+        after.mean_return >= -400.0,
+        "mean deterministic return {:.1} < -400",
+        after.mean_return
+    );
+    assert!(after.mean_return > before + 300.0);
+}
