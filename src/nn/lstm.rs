@@ -302,7 +302,7 @@ impl Lstm {
                         dhn[b] = dh_new;
                         dcn[b] = dc_new;
                         dc[b] = (1.0 - mk) * dc[b] + dc_new * gf[b];
-                        dh[b] = (1.0 - mk) * dh[b];
+                        dh[b] *= 1.0 - mk;
                     }
                     for b in 0..batch {
                         dzi[b] = dcn[b] * gg[b] * gi[b] * (1.0 - gi[b]);

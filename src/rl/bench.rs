@@ -75,16 +75,26 @@ pub fn update_us(cfg: &SacConfig, fill: usize, warmup: usize, iters: usize) -> f
 }
 
 /// Environment steps per second of the whole training loop on Pendulum (acting, env,
-/// replay, one update per step after `heatup_steps`), for `steps` steps, no evaluation.
+/// replay sampling, one update per step), measured after `heatup_steps` (whose steps do no
+/// updates) over the following `steps` steps, without evaluation.
 pub fn train_steps_per_second(cfg: &SacConfig, steps: u64) -> f64 {
+    let heat = cfg.heatup_steps.max(1);
     let cfg = SacConfig {
-        total_steps: steps,
-        eval_every: 0,
+        total_steps: heat + steps,
+        eval_every: heat,
         ..cfg.clone()
     };
     let mut env = Pendulum::new();
     let mut agent = Sac::new(&cfg, env.obs_dim(), env.act_dim());
-    train(&mut agent, &mut env, |_, _| Control::Continue).steps_per_second
+    let mut t_heat = None;
+    let summary = train(&mut agent, &mut env, |_, p| {
+        if t_heat.is_none() {
+            t_heat = Some(p.elapsed_s);
+        }
+        Control::Continue
+    });
+    let t0 = t_heat.unwrap_or(0.0);
+    (summary.steps - heat) as f64 / (summary.elapsed_s - t0).max(1e-9)
 }
 
 /// Figures printed by `mtnav bench nn`.
@@ -94,7 +104,8 @@ pub struct NnBench {
     pub sac_update_us: f64,
     /// µs per full SAC update with the LSTM embedder ([`lstm_bench_config`]).
     pub sac_lstm_update_us: f64,
-    /// Whole-loop environment steps per second on Pendulum (MLP, 1 update per step).
+    /// Whole-loop environment steps per second on Pendulum after heat-up (MLP, 1 update
+    /// per step).
     pub train_steps_per_second: f64,
     /// Logical cores of the machine (the benchmark itself uses one).
     pub cores: usize,
@@ -120,7 +131,7 @@ pub fn run(base: &SacConfig) -> NnBench {
         heatup_steps: 1_000,
         ..mlp.clone()
     };
-    let train_steps_per_second = train_steps_per_second(&train_cfg, 3_000);
+    let train_steps_per_second = train_steps_per_second(&train_cfg, 2_000);
     NnBench {
         sac_update_us,
         sac_lstm_update_us,

@@ -122,6 +122,7 @@ impl SacConfig {
     }
 
     /// Checks value ranges; errors name the file and the field.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x > 0)` also rejects NaN
     pub fn validate(&self, path: &Path) -> Result<(), RlError> {
         let bad = |field: &str, why: &str| {
             Err(RlError::Config {

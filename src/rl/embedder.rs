@@ -9,6 +9,7 @@ use crate::nn::{Activation, Lstm, LstmState, Mlp, Module, Param};
 /// Maps observation windows `[L·B, obs_dim]` (time-major stacked, with mask) to embeddings
 /// `[L·B, out_dim]`. Only the LSTM uses the history; the others act row by row.
 #[derive(Clone, Debug)]
+#[allow(clippy::large_enum_variant)] // one per agent; boxing buys nothing
 pub enum Embedder {
     /// Embedding = observation (plain SAC).
     Identity { dim: usize, out: Mat<f32> },

@@ -175,7 +175,7 @@ pub fn train<E: Env + ?Sized>(
             }
         }
 
-        if (cfg.eval_every > 0 && step % cfg.eval_every == 0) || step == cfg.total_steps {
+        if (cfg.eval_every > 0 && step.is_multiple_of(cfg.eval_every)) || step == cfg.total_steps {
             let p = Progress {
                 step,
                 episodes,
