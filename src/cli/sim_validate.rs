@@ -2,6 +2,17 @@
 
 use mtnav::sim::validate;
 
+/// A value with about six significant digits: fixed notation for 0.01 ≤ |v| < 1e5,
+/// scientific otherwise (forces of a few 1e-4 N would print as 0.00033 with fixed digits).
+fn sig(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 || !a.is_finite() || (1e-2..1e5).contains(&a) {
+        format!("{v:.5}")
+    } else {
+        format!("{v:.5e}")
+    }
+}
+
 /// Prints every validation case: inputs, reference, simulated, error %.
 pub fn run(json: bool) -> anyhow::Result<()> {
     let cases = validate::beam_cases();
@@ -10,18 +21,25 @@ pub fn run(json: bool) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "{:<36} {:<44} {:>12} {:>12} {:>8}",
+        "{:<40} {:<44} {:>12} {:>12} {:>8}",
         "case", "inputs", "reference", "simulated", "error %"
     );
     for c in &cases {
         println!(
-            "{:<36} {:<44} {:>12.5} {:>12.5} {:>8.3}{}",
+            "{:<40} {:<44} {:>12} {:>12} {:>8.3}{}",
             c.name,
             c.inputs,
-            c.reference,
-            c.simulated,
+            sig(c.reference),
+            sig(c.simulated),
             c.error_pct(),
             if c.passed() { "" } else { "  FAIL" }
+        );
+    }
+    let failed = cases.iter().filter(|c| !c.passed()).count();
+    if failed > 0 {
+        anyhow::bail!(
+            "{failed} of {} validation cases outside tolerance",
+            cases.len()
         );
     }
     Ok(())

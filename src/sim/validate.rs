@@ -1,4 +1,11 @@
 //! Validation scenarios against beam theory, shared by the tests and `mtnav sim validate`.
+//!
+//! Every case builds a rod with [`straight_cantilever`] (or [`j_tip_rod`]), solves it with the
+//! production solver [`Rod::solve`] and compares one scalar with a closed-form reference.
+//! The `*_with` variants take a deliberately wrong setup (stiffness or rest-curvature factor)
+//! so the tests can show that a case fails when the physics is wrong.
+
+use std::f64::consts::PI;
 
 use crate::anatomy::Vec3;
 
@@ -25,6 +32,11 @@ impl Case {
     }
 }
 
+/// Rod length (mm) and bending stiffness (N·mm²) of the beam cases.
+const L: f64 = 100.0;
+const EI: f64 = 1.32;
+const SEGMENTS: usize = 100;
+
 /// A straight rod along +x: a clamped ghost edge before the base (nodes 0, 1 fixed; the
 /// clamp is node 1 at the origin) and `segments` free edges of `length / segments` mm.
 pub fn straight_cantilever(length: f64, segments: usize, ei: f64) -> Rod {
@@ -42,17 +54,27 @@ pub fn straight_cantilever(length: f64, segments: usize, ei: f64) -> Rod {
     }
 }
 
+/// Solver settings for the validation: many iterations (Gauss–Newton without geometric
+/// stiffness converges linearly at large deflection, a few hundred iterations per increment)
+/// and a force tolerance just above the round-off floor of the stretch penalty
+/// (≈ EA/h · ε_mach · |x| ≈ 2e-10 N here; below it the solve can never report convergence).
 fn tight() -> SolverParams {
     SolverParams {
-        max_iterations: 2000,
-        force_tolerance: 1e-10,
+        max_iterations: 5000,
+        force_tolerance: 5e-10,
         max_step: 5.0,
         ..SolverParams::default()
     }
 }
 
+/// Solves to equilibrium; false if the solve failed or did not converge (the case then
+/// reports NaN, which fails).
+fn solve_ok(rod: &mut Rod, loads: &Loads, params: &SolverParams, ws: &mut Workspace) -> bool {
+    matches!(rod.solve(loads, None, &[], params, ws), Ok(r) if r.converged)
+}
+
 /// Tip displacement (mm) of a cantilever under a dead transverse tip force F (N) along −z,
-/// loaded in `increments` equal steps (continuation, as an experiment would).
+/// loaded in 10 equal steps (continuation, as an experiment would); NaN if a solve fails.
 pub fn cantilever_tip(length: f64, ei: f64, force: f64, segments: usize) -> Vec3 {
     let mut rod = straight_cantilever(length, segments, ei);
     let mut ws = Workspace::default();
@@ -66,7 +88,9 @@ pub fn cantilever_tip(length: f64, ei: f64, force: f64, segments: usize) -> Vec3
             )],
             end_moment: None,
         };
-        let _ = rod.solve(&loads, None, &[], &tight(), &mut ws);
+        if !solve_ok(&mut rod, &loads, &tight(), &mut ws) {
+            return Vec3::repeat(f64::NAN);
+        }
     }
     rod.x[tip]
 }
@@ -74,40 +98,63 @@ pub fn cantilever_tip(length: f64, ei: f64, force: f64, segments: usize) -> Vec3
 /// All beam-theory cases (cantilever small and large deflection, end moment, J-tip recovery,
 /// Euler buckling).
 pub fn beam_cases() -> Vec<Case> {
-    let (l, ei) = (100.0, 1.32);
-    let segs = 100;
-    let mut cases = Vec::new();
-    // Small load: δ = F L³ / (3 EI).
-    let f = 1e-4 * ei / (l * l);
-    let d = -cantilever_tip(l, ei, f, segs).z;
-    cases.push(Case {
-        name: "cantilever, small load".into(),
-        inputs: format!("L={l} mm, EI={ei} N·mm², F={f:.3e} N"),
-        reference: f * l.powi(3) / (3.0 * ei),
-        simulated: d,
-        tolerance_pct: 2.0,
-    });
-    // Large deflection: vertical tip deflection / L for α = F L² / EI (elastica).
-    for (alpha, reference) in [(1.0, 0.3017), (2.0, 0.4935), (5.0, 0.7138), (10.0, 0.8106)] {
-        let f = alpha * ei / (l * l);
-        let d = -cantilever_tip(l, ei, f, segs).z / l;
-        cases.push(Case {
-            name: format!("cantilever, large deflection α={alpha}"),
-            inputs: format!("L={l} mm, EI={ei} N·mm², F={f:.4} N"),
-            reference,
-            simulated: d,
-            tolerance_pct: 3.0,
-        });
-    }
-    cases.push(end_moment_case(l, ei, segs));
+    let mut cases = vec![cantilever_small_case()];
+    cases.extend(cantilever_large_cases());
+    cases.push(end_moment_case());
+    cases.extend(j_tip_cases());
+    cases.push(buckling_case());
     cases
 }
 
+/// Small load: δ = F L³ / (3 EI), at α = F L²/EI = 0.01 (the elastica's correction is
+/// O(α²) ≈ 1e-5 relative).
+///
+/// The load must be well above the solver's absolute force tolerance: at α = 1e-4
+/// (F ≈ 1e-8 N, ~20 × the tolerance) a solve can report convergence after a heavily
+/// Marquardt-damped first step that covered only ~0.1 % of the soft bending mode, and the
+/// deflection then depends on how many increments happened to run.
+pub fn cantilever_small_case() -> Case {
+    cantilever_small_case_with(1.0)
+}
+
+/// [`cantilever_small_case`] with the simulated EI multiplied by `ei_factor` (the reference
+/// keeps the nominal EI): a factor of 2 must miss by ~50 %.
+pub fn cantilever_small_case_with(ei_factor: f64) -> Case {
+    let f = 1e-2 * EI / (L * L);
+    let d = -cantilever_tip(L, EI * ei_factor, f, SEGMENTS).z;
+    Case {
+        name: "cantilever, small load".into(),
+        inputs: format!("L={L} mm, EI={EI} N·mm², F={f:.3e} N"),
+        reference: f * L.powi(3) / (3.0 * EI),
+        simulated: d,
+        tolerance_pct: 2.0,
+    }
+}
+
+/// Large deflection: vertical tip deflection / L for α = F L² / EI (elastica; Bisshopp &
+/// Drucker 1945).
+pub fn cantilever_large_cases() -> Vec<Case> {
+    [(1.0, 0.3017), (2.0, 0.4935), (5.0, 0.7138), (10.0, 0.8106)]
+        .into_iter()
+        .map(|(alpha, reference)| {
+            let f = alpha * EI / (L * L);
+            let d = -cantilever_tip(L, EI, f, SEGMENTS).z / L;
+            Case {
+                name: format!("cantilever, large deflection α={alpha}"),
+                inputs: format!("L={L} mm, EI={EI} N·mm², F={f:.3e} N"),
+                reference,
+                simulated: d,
+                tolerance_pct: 3.0,
+            }
+        })
+        .collect()
+}
+
 /// Pure end moment M: the rod bends into an arc of radius EI/M.
-fn end_moment_case(l: f64, ei: f64, segs: usize) -> Case {
-    let radius = 2.0 * l / std::f64::consts::PI; // a quarter circle
-    let m = ei / radius;
-    let mut rod = straight_cantilever(l, segs, ei);
+pub fn end_moment_case() -> Case {
+    let radius = 2.0 * L / PI; // a quarter circle
+    let m = EI / radius;
+    let mut rod = straight_cantilever(L, SEGMENTS, EI);
     let mut ws = Workspace::default();
     for k in 1..=10 {
         let loads = Loads {
@@ -118,7 +165,10 @@ fn end_moment_case(l: f64, ei: f64, segs: usize) -> Case {
                 moment: -m * k as f64 / 10.0,
             }),
         };
-        let _ = rod.solve(&loads, None, &[], &tight(), &mut ws);
+        if !solve_ok(&mut rod, &loads, &tight(), &mut ws) {
+            rod.x.iter_mut().for_each(|x| *x = Vec3::repeat(f64::NAN));
+            break;
+        }
     }
     // Fit: the circle through the clamp tangent to +x has its centre at (0, 0, ±R); the radius
     // from the tip is (x² + z²) / (2|z|).
@@ -126,9 +176,227 @@ fn end_moment_case(l: f64, ei: f64, segs: usize) -> Case {
     let fitted = (tip.x * tip.x + tip.z * tip.z) / (2.0 * tip.z.abs());
     Case {
         name: "pure end moment: arc radius".into(),
-        inputs: format!("L={l} mm, EI={ei} N·mm², M={m:.4} N·mm"),
+        inputs: format!("L={L} mm, EI={EI} N·mm², M={m:.4} N·mm"),
         reference: radius,
         simulated: fitted,
         tolerance_pct: 1.0,
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// J tip
+
+/// stEVE's guidewire J tip: radius (mm) and angle (rad) of the distal arc.
+pub const J_TIP_RADIUS: f64 = 12.1;
+pub const J_TIP_ANGLE: f64 = 0.4 * PI;
+
+/// Rest curvature binormals κ̄b for a rod whose last `arc_length` mm are a circular arc of
+/// radius `radius` bending about the unit axis `binormal` (b̂, the bending plane's normal;
+/// bending from +x towards +z is b̂ = −y, since κb ∝ e₀ × e₁).
+///
+/// `rest_len` are the edge lengths from the base (edge j joins nodes j and j+1). The rest
+/// curvature binormal at interior node j is κ̄b_j = 2·tan(φ_j/2)·b̂, φ_j being the discrete
+/// turning angle between edges j−1 and j, which must be the curvature 1/R integrated over the
+/// node's Voronoi region [s_j − h_{j−1}/2, s_j + h_j/2]:
+///
+/// φ_j = |Voronoi(j) ∩ arc| / R,
+///
+/// i.e. φ = h/R at every node inside the arc (uniform edges h), φ = h/(2R) at the node where
+/// the straight shaft meets the arc (half its Voronoi region is straight), 0 on the shaft. The
+/// factor 2·tan(φ/2) (not φ) is what the discrete curvature binormal κb = 2 e₀×e₁/(|e₀||e₁| +
+/// e₀·e₁) evaluates to for two edges turning by φ, so the rest shape has zero bending energy.
+/// With this convention the last edge points along the arc's tangent at that edge's midpoint,
+/// i.e. at angle (arc_length − h/2)/R; the tip tangent itself is recovered by adding half of the
+/// last node's turning angle (see [`j_tip_cases`]).
+pub fn arc_rest_kappa(rest_len: &[f64], arc_length: f64, radius: f64, binormal: Vec3) -> Vec<Vec3> {
+    let n = rest_len.len() + 1;
+    let total: f64 = rest_len.iter().sum();
+    let arc_start = total - arc_length;
+    let mut s = 0.0; // arc length of node j from the base node
+    let mut kappa = vec![Vec3::zeros(); n];
+    for j in 0..n {
+        if j > 0 {
+            s += rest_len[j - 1];
+        }
+        if j == 0 || j == n - 1 {
+            continue; // end nodes carry no curvature
+        }
+        let lo = s - 0.5 * rest_len[j - 1];
+        let hi = s + 0.5 * rest_len[j];
+        let inside = (hi - lo.max(arc_start)).clamp(0.0, hi - lo);
+        let phi = inside / radius;
+        kappa[j] = binormal * (2.0 * (0.5 * phi).tan());
+    }
+    kappa
+}
+
+/// A straight rod of about `length` mm (edges of about `edge` mm, adjusted so the J-tip arc
+/// spans a whole number of edges) whose distal `radius·angle` mm have a J-tip rest curvature
+/// bending towards +z, scaled by `kappa_scale` (1 = correct; anything else is a wrong setup).
+/// Nodes 0, 1 are clamped as in [`straight_cantilever`].
+pub fn j_tip_rod(
+    length: f64,
+    edge: f64,
+    radius: f64,
+    angle: f64,
+    ei: f64,
+    kappa_scale: f64,
+) -> (Rod, usize) {
+    let arc = radius * angle;
+    let arc_edges = (arc / edge).round().max(1.0) as usize;
+    let h = arc / arc_edges as f64;
+    let segments = ((length / h).round() as usize).max(arc_edges + 1);
+    let mut rod = straight_cantilever(segments as f64 * h, segments, ei);
+    let kappa = arc_rest_kappa(&rod.rest_len, arc, radius, -Vec3::y());
+    rod.rest_kappa = kappa.into_iter().map(|k| k * kappa_scale).collect();
+    (rod, arc_edges)
+}
+
+/// J tip recovers its rest shape when unloaded: a 60 mm rod with 0.5 mm edges, started
+/// straight, solved without loads. Reports the tip's final tangent angle (reference 0.4π =
+/// 72°) and the radius of the circle through the arc's first, middle and last nodes
+/// (reference 12.1 mm).
+///
+/// What it catches: a wrong κ̄b magnitude (a 3 % error fails, `tests/sim_validation.rs`), a
+/// flipped b̂, a wrong φ convention at the arc ends (φ instead of φ/2 at the junction moves the
+/// tip angle by φ/2 ≈ 1.7 %), or a solver that stops short. What it cannot see: 2·tan(φ/2)
+/// versus φ, which differ by φ²/12 ≈ 0.015 % at h/R = 0.042.
+pub fn j_tip_cases() -> Vec<Case> {
+    j_tip_cases_with(1.0)
+}
+
+/// [`j_tip_cases`] with the rest curvature's magnitude multiplied by `kappa_scale`.
+pub fn j_tip_cases_with(kappa_scale: f64) -> Vec<Case> {
+    let (length, edge) = (60.0, 0.5);
+    let (mut rod, arc_edges) = j_tip_rod(length, edge, J_TIP_RADIUS, J_TIP_ANGLE, EI, kappa_scale);
+    let mut ws = Workspace::default();
+    if !solve_ok(&mut rod, &Loads::default(), &tight(), &mut ws) {
+        rod.x.iter_mut().for_each(|x| *x = Vec3::repeat(f64::NAN));
+    }
+    let n = rod.len();
+    let h = rod.rest_len[n - 2];
+    // Tip tangent: the last edge's direction (the tangent at its midpoint) plus half the
+    // turning angle at the last interior node, both as simulated.
+    let angle_of = |e: Vec3| e.z.atan2(e.x);
+    let last = angle_of(rod.x[n - 1] - rod.x[n - 2]);
+    let before = angle_of(rod.x[n - 2] - rod.x[n - 3]);
+    let tip_angle = last + 0.5 * (last - before);
+    // Circumradius of the arc's first (shaft/arc junction), middle and last nodes.
+    let (a, b, c) = (
+        rod.x[n - 1 - arc_edges],
+        rod.x[n - 1 - arc_edges / 2],
+        rod.x[n - 1],
+    );
+    let area2 = (b - a).cross(&(c - a)).norm();
+    let fitted = (b - a).norm() * (c - b).norm() * (c - a).norm() / (2.0 * area2);
+    let inputs = format!(
+        "L={:.1} mm, h={h:.3} mm, R={J_TIP_RADIUS} mm, 0.4π",
+        h * (n - 2) as f64
+    );
+    vec![
+        Case {
+            name: "J tip unloaded: tip angle (deg)".into(),
+            inputs: inputs.clone(),
+            reference: J_TIP_ANGLE.to_degrees(),
+            simulated: tip_angle.to_degrees(),
+            tolerance_pct: 1.0,
+        },
+        Case {
+            name: "J tip unloaded: fitted radius".into(),
+            inputs,
+            reference: J_TIP_RADIUS,
+            simulated: fitted,
+            tolerance_pct: 1.0,
+        },
+    ]
+}
+
+// ---------------------------------------------------------------------------------------------
+// Euler buckling
+
+/// Relative lateral perturbation ε: the tip load is P·(−1, 0, −ε).
+pub const BUCKLING_PERTURBATION: f64 = 1e-4;
+/// Buckled when the lateral tip deflection exceeds this fraction of L.
+pub const BUCKLING_CRITERION: f64 = 0.05;
+
+/// Lateral tip deflection / L of a clamped–free column under the axial dead tip load P (N)
+/// with lateral component εP, solved from `rod`'s current (lower-load) state in `steps` load
+/// increments from `from` to `p`.
+fn column_deflection(rod: &mut Rod, ws: &mut Workspace, from: f64, p: f64, steps: usize) -> f64 {
+    let params = SolverParams {
+        max_iterations: 20_000,
+        force_tolerance: 1e-9,
+        max_step: 2.0,
+        ..SolverParams::default()
+    };
+    let tip = rod.len() - 1;
+    let length: f64 = rod.rest_len[1..].iter().sum();
+    for k in 1..=steps {
+        let load = from + (p - from) * k as f64 / steps as f64;
+        let loads = Loads {
+            forces: vec![(tip, Vec3::new(-load, 0.0, -BUCKLING_PERTURBATION * load))],
+            end_moment: None,
+        };
+        if !solve_ok(rod, &loads, &params, ws) {
+            return f64::NAN;
+        }
+    }
+    rod.x[tip].z.abs() / length
+}
+
+/// Euler buckling of a clamped–free column: P_cr = π² EI / (4 L²).
+pub fn buckling_case() -> Case {
+    buckling_case_with(1.0)
+}
+
+/// [`buckling_case`] with the simulated EI multiplied by `ei_factor`.
+///
+/// Gauss–Newton drops the geometric stiffness, so P_cr is found from the nonlinear solution,
+/// not from the Hessian: a dead tip load P (−x) with a lateral part εP (−z), ε = 1e-4, is
+/// applied by continuation, and P_cr is the load at which the lateral tip deflection first
+/// exceeds 0.05 L, bisected between 0.5 and 2 × theory (each trial continues from the last
+/// load known to be below). Near the bifurcation, with a = δ/L and p = P/P_cr, the imperfect
+/// elastica follows a(1 − p) + (π²/32) a³ ≈ (8/π²) ε (the cubic term from post-buckling,
+/// a ≈ (4√2/π)√(p − 1); the right side from the linear amplification, a ≈ 8ε/(π²(1 − p))).
+/// At a = 0.05 this gives 1 − p ≈ 0.0016 − 0.0008: the estimate sits ≈ 0.1 % below the ideal
+/// column's bifurcation. Checked by changing ε: 1e-3 gives −1.53 % (predicted −1.5 %), 1e-5
+/// gives +0.04 % (predicted +0.06 %), 1e-4 gives −0.10 % (predicted −0.09 %; the rest is the
+/// 50-edge discretisation). Each trial near P_cr takes 1 000–2 000 iterations, since without
+/// geometric stiffness Gauss–Newton contracts the buckling mode only by ≈ P/P_cr per step.
+pub fn buckling_case_with(ei_factor: f64) -> Case {
+    let segments = 50;
+    let theory = PI * PI * EI / (4.0 * L * L);
+    let mut lo_rod = straight_cantilever(L, segments, EI * ei_factor);
+    let mut ws = Workspace::default();
+    let (mut lo, mut hi) = (0.5 * theory, 2.0 * theory);
+    // NaN (a failed solve) compares false both ways and ends the search with NaN.
+    let buckled = |a: f64| (a.is_finite()).then_some(a > BUCKLING_CRITERION);
+    let mut estimate = f64::NAN;
+    let below = buckled(column_deflection(&mut lo_rod, &mut ws, 0.0, lo, 5));
+    let mut top = lo_rod.clone();
+    let above = buckled(column_deflection(&mut top, &mut ws, lo, hi, 10));
+    if below == Some(false) && above == Some(true) {
+        estimate = 'bisect: {
+            for _ in 0..12 {
+                let mid = 0.5 * (lo + hi);
+                let mut trial = lo_rod.clone();
+                match buckled(column_deflection(&mut trial, &mut ws, lo, mid, 2)) {
+                    Some(true) => hi = mid,
+                    Some(false) => {
+                        lo = mid;
+                        lo_rod = trial;
+                    }
+                    None => break 'bisect f64::NAN,
+                }
+            }
+            0.5 * (lo + hi)
+        };
+    }
+    Case {
+        name: "Euler buckling, clamped–free: P_cr (N)".into(),
+        inputs: format!("L={L} mm, EI={EI} N·mm², ε={BUCKLING_PERTURBATION:.0e}, δ>0.05L"),
+        reference: theory,
+        simulated: estimate,
+        tolerance_pct: 5.0,
     }
 }
