@@ -14,4 +14,5 @@ pub mod lumen;
 pub mod nn;
 pub mod plot;
 pub mod rl;
+pub mod scripted;
 pub mod sim;

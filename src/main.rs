@@ -34,7 +34,7 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         plot: Option<PathBuf>,
     },
-    /// The guidewire + catheter simulator: validation against beam theory.
+    /// The guidewire + catheter simulator: benchmark and validation against beam theory.
     Sim {
         #[command(subcommand)]
         what: SimCommand,
@@ -48,6 +48,24 @@ enum Command {
 
 #[derive(Subcommand)]
 enum SimCommand {
+    /// Random actions with both devices in the anatomy: control steps per second on one
+    /// thread, node count, substeps, solver iterations, episodes and sim_errors.
+    Bench {
+        /// Control steps to run.
+        #[arg(long, default_value_t = 2000)]
+        steps: usize,
+        /// Steps per episode before a reset (the paper's timeout).
+        #[arg(long, default_value_t = 400)]
+        episode_steps: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Anatomy config (TOML).
+        #[arg(long, default_value = DEFAULT_ANATOMY)]
+        config: PathBuf,
+        /// Print one JSON object (keys `steps_per_second`, `sim_errors`, ...).
+        #[arg(long)]
+        json: bool,
+    },
     /// Run the beam-theory validation cases and print a table: case, inputs, reference,
     /// simulated value, error %.
     Validate {
@@ -89,6 +107,13 @@ fn main() -> ExitCode {
             cli::anatomy::run(&config, json, plot.as_deref())
         }
         Command::Sim { what } => match what {
+            SimCommand::Bench {
+                steps,
+                episode_steps,
+                seed,
+                config,
+                json,
+            } => cli::sim::bench(&cli::sim::default_files(&config), steps, episode_steps, seed, json),
             SimCommand::Validate { json } => cli::sim_validate::run(json),
         },
         Command::Bench { what } => match what {

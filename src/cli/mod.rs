@@ -3,4 +3,5 @@
 
 pub mod anatomy;
 pub mod bench_nn;
+pub mod sim;
 pub mod sim_validate;

@@ -1,0 +1,184 @@
+//! A scripted expert with privileged path knowledge: drives both devices to a target the way
+//! an interventionalist does, using the centreline route that the agent never sees.
+//!
+//! Strategy (per control step):
+//! - **Lead with the wire.** The guidewire advances while it is at most `lead_max_mm` ahead of
+//!   the catheter; the catheter follows up over the arch while the wire leads by more than
+//!   `lead_min_mm`, and stops `catheter_stop_mm` of path before the target (the access
+//!   catheter does not enter the distal ICA).
+//! - **Steer the J tip.** The tip's bending direction (tip relative to the wire 12 mm
+//!   behind, perpendicular to the wire there) is turned toward the route point
+//!   `look_ahead_mm` further along the centreline path, at up to the speed limit.
+//! - **Back out of wrong turns.** If the wire tip enters a branch off the route, or the path
+//!   length to the target has grown `backoff_mm` beyond the best so far, the wire is pulled
+//!   back `retract_mm` while rotating (always the same way, so retries probe new angles),
+//!   then advances again. A catheter whose tip leaves the route backs out too.
+//!
+//! Actions are continuous speeds here; the recording studio maps them to its discrete set.
+
+use crate::anatomy::{Anatomy, BranchPos, DistanceField, Vec3};
+use crate::sim::{Actuation, DeviceId, Simulator};
+
+/// Tuning of the scripted expert (mm, rad/s).
+#[derive(Debug, Clone, Copy)]
+pub struct ScriptedParams {
+    pub lead_max_mm: f64,
+    pub lead_min_mm: f64,
+    pub catheter_stop_mm: f64,
+    pub look_ahead_mm: f64,
+    pub backoff_mm: f64,
+    pub retract_mm: f64,
+}
+
+impl Default for ScriptedParams {
+    fn default() -> Self {
+        ScriptedParams {
+            lead_max_mm: 50.0,
+            lead_min_mm: 25.0,
+            catheter_stop_mm: 60.0,
+            look_ahead_mm: 10.0,
+            backoff_mm: 10.0,
+            retract_mm: 20.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    Advance,
+    /// Pulling the wire back until its inserted length is below this (mm).
+    Retract { until_mm: f64 },
+}
+
+/// The scripted expert for one target.
+#[derive(Debug, Clone)]
+pub struct ScriptedController {
+    params: ScriptedParams,
+    /// Path lengths to the target from every centreline point.
+    field: DistanceField,
+    /// Branches on the route from the insertion point to the target.
+    route: Vec<usize>,
+    phase: Phase,
+    best_path_mm: f64,
+}
+
+impl ScriptedController {
+    /// A controller heading for `target` (a centreline position).
+    pub fn new(anatomy: &Anatomy, target: BranchPos, params: ScriptedParams) -> Self {
+        let (_, route) = anatomy.route(anatomy.insertion.pos, target);
+        ScriptedController {
+            params,
+            field: anatomy.distance_field(target),
+            route,
+            phase: Phase::Advance,
+            best_path_mm: f64::INFINITY,
+        }
+    }
+
+    /// Path length (mm) from a point, snapped to the centreline, to the target.
+    pub fn path_to_target(&self, anatomy: &Anatomy, p: &Vec3) -> f64 {
+        self.field.path_length(&anatomy.branches, &anatomy.snap(p))
+    }
+
+    /// The route point `ahead` mm closer to the target than the centreline position `from`.
+    fn look_ahead(&self, anatomy: &Anatomy, from: &BranchPos, ahead: f64) -> Vec3 {
+        let here = self.field.path_length(&anatomy.branches, from);
+        let goal = (here - ahead).max(0.0);
+        // The centreline point on the route whose path length is closest to `goal`, among
+        // points reachable within `ahead` + a margin of the current position.
+        let start = anatomy.position(from);
+        let mut best = (f64::INFINITY, start);
+        for &b in &self.route {
+            let br = &anatomy.branches[b];
+            for (i, p) in br.points.iter().enumerate() {
+                if (p - start).norm() > ahead * 2.0 + 5.0 {
+                    continue;
+                }
+                let pos = if i < br.segments() {
+                    BranchPos { branch: b, segment: i, t: 0.0 }
+                } else {
+                    BranchPos { branch: b, segment: i - 1, t: 1.0 }
+                };
+                let d = (self.field.path_length(&anatomy.branches, &pos) - goal).abs();
+                if d < best.0 {
+                    best = (d, *p);
+                }
+            }
+        }
+        best.1
+    }
+
+    /// Speeds for [guidewire, catheter] this control step.
+    pub fn act(&mut self, anatomy: &Anatomy, sim: &Simulator) -> [Actuation; 2] {
+        let p = &self.params;
+        let vmax = sim.config().max_translation_mm_s;
+        let wmax = sim.config().max_rotation_rad_s;
+        let tip = sim.tip(DeviceId::Guidewire);
+        let tip_pos = anatomy.snap(&tip);
+        let path = self.field.path_length(&anatomy.branches, &tip_pos);
+        let off_route = !self.route.contains(&tip_pos.branch);
+        let lw = sim.inserted(DeviceId::Guidewire);
+        let lc = sim.inserted(DeviceId::Catheter);
+        let lead = lw - lc;
+
+        if let Phase::Retract { until_mm } = self.phase {
+            if lw <= until_mm {
+                self.phase = Phase::Advance;
+                self.best_path_mm = path;
+            }
+        } else if off_route || path > self.best_path_mm + p.backoff_mm {
+            self.phase = Phase::Retract {
+                until_mm: (lw - p.retract_mm).max(0.0),
+            };
+        }
+        self.best_path_mm = self.best_path_mm.min(path);
+
+        // The catheter follows the wire while both tips are on the route and the catheter is
+        // far enough from the target; off the route it backs out. The wire leads by
+        // lead_min..lead_max, or further while the catheter cannot follow.
+        let cath_pos = anatomy.snap(&sim.tip(DeviceId::Catheter));
+        let cath_path = self.field.path_length(&anatomy.branches, &cath_pos);
+        let cath_off = !self.route.contains(&cath_pos.branch);
+        let cath_may_follow = !cath_off && !off_route && cath_path > p.catheter_stop_mm;
+        let mut wire = Actuation::default();
+        let mut cath = Actuation::default();
+        match self.phase {
+            Phase::Retract { .. } => {
+                wire.translation_mm_s = -vmax;
+                // Turning while backing out: each retry meets the junction at a new angle.
+                wire.rotation_rad_s = wmax;
+            }
+            Phase::Advance => {
+                if lead < p.lead_max_mm || !cath_may_follow {
+                    wire.translation_mm_s = vmax;
+                }
+                wire.rotation_rad_s = self.steer(anatomy, sim, &tip_pos, wmax);
+            }
+        }
+        if cath_off {
+            cath.translation_mm_s = -vmax;
+        } else if cath_may_follow && lead > p.lead_min_mm {
+            cath.translation_mm_s = vmax;
+        }
+        [wire, cath]
+    }
+
+    /// Rotation speed turning the wire's J-tip bending direction toward the route ahead.
+    fn steer(&self, anatomy: &Anatomy, sim: &Simulator, tip_pos: &BranchPos, wmax: f64) -> f64 {
+        let tip = sim.tip(DeviceId::Guidewire);
+        let base = sim.point_from_tip(DeviceId::Guidewire, 12.0);
+        let behind = sim.point_from_tip(DeviceId::Guidewire, 14.0);
+        let Some(t) = (base - behind).try_normalize(1e-9) else { return 0.0 };
+        let ahead = self.look_ahead(anatomy, tip_pos, self.params.look_ahead_mm);
+        let perp = |v: Vec3| (v - t * t.dot(&v)).try_normalize(1e-9);
+        let (Some(bend), Some(want)) = (perp(tip - base), perp(ahead - base)) else { return 0.0 };
+        // Signed angle from `bend` to `want` about t; rotating the device by +θ turns its
+        // bending direction by +θ about the tangent (right-handed).
+        let angle = bend.cross(&want).dot(&t).atan2(bend.dot(&want));
+        if angle.abs() < 0.35 {
+            return 0.0;
+        }
+        let hz = sim.config().control_hz;
+        (angle * hz).clamp(-wmax, wmax)
+    }
+}
