@@ -2,7 +2,7 @@
 
 mod cli;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -66,8 +66,9 @@ enum SimCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Run the beam-theory validation cases and print a table: case, inputs, reference,
-    /// simulated value, error %.
+    /// Run the validation cases (beam theory; the shipped devices in a straight tube) and
+    /// print a table: case, inputs, reference, simulated value, error %. Exits non-zero if a
+    /// case is outside its tolerance.
     Validate {
         /// Print the cases as JSON.
         #[arg(long)]
@@ -113,8 +114,18 @@ fn main() -> ExitCode {
                 seed,
                 config,
                 json,
-            } => cli::sim::bench(&cli::sim::default_files(&config), steps, episode_steps, seed, json),
-            SimCommand::Validate { json } => cli::sim_validate::run(json),
+            } => cli::sim::bench(
+                &cli::sim::default_files(&config),
+                steps,
+                episode_steps,
+                seed,
+                json,
+            ),
+            SimCommand::Validate { json } => cli::sim_validate::run(
+                json,
+                Path::new("configs/devices/guidewire.toml"),
+                Path::new("configs/devices/catheter.toml"),
+            ),
         },
         Command::Bench { what } => match what {
             BenchCommand::Lumen { config, json } => cli::anatomy::bench_lumen(&config, json),

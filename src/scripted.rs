@@ -47,7 +47,9 @@ impl Default for ScriptedParams {
 enum Phase {
     Advance,
     /// Pulling the wire back until its inserted length is below this (mm).
-    Retract { until_mm: f64 },
+    Retract {
+        until_mm: f64,
+    },
 }
 
 /// The scripted expert for one target.
@@ -95,9 +97,17 @@ impl ScriptedController {
                     continue;
                 }
                 let pos = if i < br.segments() {
-                    BranchPos { branch: b, segment: i, t: 0.0 }
+                    BranchPos {
+                        branch: b,
+                        segment: i,
+                        t: 0.0,
+                    }
                 } else {
-                    BranchPos { branch: b, segment: i - 1, t: 1.0 }
+                    BranchPos {
+                        branch: b,
+                        segment: i - 1,
+                        t: 1.0,
+                    }
                 };
                 let d = (self.field.path_length(&anatomy.branches, &pos) - goal).abs();
                 if d < best.0 {
@@ -168,10 +178,14 @@ impl ScriptedController {
         let tip = sim.tip(DeviceId::Guidewire);
         let base = sim.point_from_tip(DeviceId::Guidewire, 12.0);
         let behind = sim.point_from_tip(DeviceId::Guidewire, 14.0);
-        let Some(t) = (base - behind).try_normalize(1e-9) else { return 0.0 };
+        let Some(t) = (base - behind).try_normalize(1e-9) else {
+            return 0.0;
+        };
         let ahead = self.look_ahead(anatomy, tip_pos, self.params.look_ahead_mm);
         let perp = |v: Vec3| (v - t * t.dot(&v)).try_normalize(1e-9);
-        let (Some(bend), Some(want)) = (perp(tip - base), perp(ahead - base)) else { return 0.0 };
+        let (Some(bend), Some(want)) = (perp(tip - base), perp(ahead - base)) else {
+            return 0.0;
+        };
         // Signed angle from `bend` to `want` about t; rotating the device by +θ turns its
         // bending direction by +θ about the tangent (right-handed).
         let angle = bend.cross(&want).dot(&t).atan2(bend.dot(&want));

@@ -32,7 +32,13 @@ pub fn build(files: &SimFiles) -> anyhow::Result<(Anatomy, Simulator)> {
 
 /// Random actions (uniform in [-1, 1] per device and axis, scaled to the limits), episodes of
 /// `episode_steps`, reset on a simulation error; prints control steps per second on one thread.
-pub fn bench(files: &SimFiles, steps: usize, episode_steps: usize, seed: u64, json_out: bool) -> anyhow::Result<()> {
+pub fn bench(
+    files: &SimFiles,
+    steps: usize,
+    episode_steps: usize,
+    seed: u64,
+    json_out: bool,
+) -> anyhow::Result<()> {
     let (_, mut sim) = build(files)?;
     let cfg = sim.config().clone();
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
@@ -83,7 +89,9 @@ pub fn bench(files: &SimFiles, steps: usize, episode_steps: usize, seed: u64, js
             }))?
         );
     } else {
-        println!("sim bench: {steps} control steps of random actions, both devices, 1 thread ({cores} cores on this machine)");
+        println!(
+            "sim bench: {steps} control steps of random actions, both devices, 1 thread ({cores} cores on this machine)"
+        );
         println!("  {:.0} control steps/s ({secs:.2} s)", sps);
         println!(
             "  {:.0} nodes on average, {} substeps per step, {:.1} Gauss-Newton iterations per substep, {:.1} % of substeps converged",
@@ -92,7 +100,9 @@ pub fn bench(files: &SimFiles, steps: usize, episode_steps: usize, seed: u64, js
             its,
             100.0 * conv
         );
-        println!("  {episodes} episodes of up to {episode_steps} steps, {errors} sim_errors, largest wall force {max_force:.3} N");
+        println!(
+            "  {episodes} episodes of up to {episode_steps} steps, {errors} sim_errors, largest wall force {max_force:.3} N"
+        );
     }
     Ok(())
 }
@@ -105,4 +115,3 @@ pub fn default_files(anatomy: &Path) -> SimFiles {
         sim: "configs/sim.toml".into(),
     }
 }
-

@@ -1,6 +1,8 @@
-//! `mtnav sim validate`: beam-theory validation table.
+//! `mtnav sim validate`: validation table (beam theory, then the devices in a straight tube).
 
-use mtnav::sim::validate;
+use std::path::Path;
+
+use mtnav::sim::{DeviceConfig, validate};
 
 /// A value with about six significant digits: fixed notation for 0.01 ≤ |v| < 1e5,
 /// scientific otherwise (forces of a few 1e-4 N would print as 0.00033 with fixed digits).
@@ -14,8 +16,11 @@ fn sig(v: f64) -> String {
 }
 
 /// Prints every validation case: inputs, reference, simulated, error %.
-pub fn run(json: bool) -> anyhow::Result<()> {
-    let cases = validate::beam_cases();
+pub fn run(json: bool, guidewire: &Path, catheter: &Path) -> anyhow::Result<()> {
+    let gw = DeviceConfig::load(guidewire)?;
+    let cath = DeviceConfig::load(catheter)?;
+    let mut cases = validate::beam_cases();
+    cases.extend(validate::device_cases(&gw, &cath));
     if json {
         println!("{}", serde_json::to_string_pretty(&cases)?);
         return Ok(());

@@ -400,3 +400,118 @@ pub fn buckling_case_with(ei_factor: f64) -> Case {
         tolerance_pct: 5.0,
     }
 }
+
+// ---- the coaxial simulator in a straight tube (μ = 0, converged solves) ----
+
+/// A straight tube along +z from the origin, `radius` mm, 300 mm long, inserted along +z.
+pub fn straight_tube_anatomy(radius: f64) -> crate::anatomy::Anatomy {
+    use crate::anatomy::{Anatomy, AnatomyConfig, Branch};
+    let toml = "id = \"tube\"\ncenterlines = \".\"\n[frame]\nremap = [[1.0,0.0,0.0],[0.0,1.0,0.0],[0.0,0.0,1.0]]\n\
+                [insertion]\npoint_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, 1.0]\n[fluoroscopy]\nrot_z_deg = 0.0\nrot_x_deg = 0.0\n";
+    let path = std::path::Path::new("tube.toml");
+    let cfg = AnatomyConfig::parse(path, toml).expect("built-in tube config parses");
+    let pts: Vec<Vec3> = (0..=300).map(|k| Vec3::new(0.0, 0.0, k as f64)).collect();
+    let b = Branch::new("tube".into(), pts.clone(), vec![radius; pts.len()]);
+    Anatomy::from_branches(path, cfg, vec![b]).expect("built-in tube is a valid anatomy")
+}
+
+/// Simulator settings for validation: μ = 0 and solves run to convergence.
+pub fn frictionless_converged() -> super::SimConfig {
+    super::SimConfig {
+        friction: 0.0,
+        substeps: 5,
+        iterations_per_substep: 60,
+        ..super::SimConfig::default()
+    }
+}
+
+fn tube_sim(radius: f64, gw: &super::DeviceConfig, cath: &super::DeviceConfig) -> super::Simulator {
+    let a = straight_tube_anatomy(radius);
+    let lumen = std::sync::Arc::new(crate::lumen::Lumen::new(&a));
+    super::Simulator::new(
+        &a,
+        lumen,
+        gw.clone(),
+        cath.clone(),
+        frictionless_converged(),
+    )
+}
+
+/// Straight 3 mm tube, μ = 0: guidewire tip advance over 80 mm of commanded insertion (after
+/// the J tip has settled against the wall), reference = commanded.
+pub fn tube_advance_case(gw: &super::DeviceConfig, cath: &super::DeviceConfig) -> Case {
+    use super::{Actuation, DeviceId};
+    let mut sim = tube_sim(3.0, gw, cath);
+    let push = Actuation {
+        translation_mm_s: 40.0,
+        rotation_rad_s: 0.0,
+    };
+    let step = |sim: &mut super::Simulator, n: usize| {
+        for _ in 0..n {
+            if sim.step([push, Actuation::default()]).is_err() {
+                return false;
+            }
+        }
+        true
+    };
+    let settled = step(&mut sim, 12);
+    let start = sim.tip(DeviceId::Guidewire).z;
+    let ok = settled && step(&mut sim, 15);
+    let commanded = 40.0 * 15.0 / sim.config().control_hz;
+    Case {
+        name: "straight tube μ=0: tip advance (mm)".into(),
+        inputs: format!("r=3 mm tube, guidewire pushed {commanded:.0} mm at 40 mm/s"),
+        reference: commanded,
+        simulated: if ok {
+            sim.tip(DeviceId::Guidewire).z - start
+        } else {
+            f64::NAN
+        },
+        tolerance_pct: 1.0,
+    }
+}
+
+/// Snug 1.5 mm tube, μ = 0: azimuth of the J tip (leaning on the wall) after a 90° proximal
+/// rotation. The catheter is straight here: its shaped tip would bias the wire's exit toward
+/// the catheter's own bending plane by a few degrees (a real, 2θ-periodic effect).
+pub fn tube_rotation_case(gw: &super::DeviceConfig, cath: &super::DeviceConfig) -> Case {
+    use super::{Actuation, DeviceId};
+    let mut straight = cath.clone();
+    straight.tip_angle_rad = 0.0;
+    let mut sim = tube_sim(1.5, gw, &straight);
+    let push = Actuation {
+        translation_mm_s: 40.0,
+        rotation_rad_s: 0.0,
+    };
+    let mut ok = (0..8).all(|_| sim.step([push, Actuation::default()]).is_ok());
+    let azimuth = |s: &super::Simulator| {
+        let t = s.tip(DeviceId::Guidewire);
+        t.y.atan2(t.x)
+    };
+    let before = azimuth(&sim);
+    let turn = Actuation {
+        translation_mm_s: 0.0,
+        rotation_rad_s: std::f64::consts::FRAC_PI_2 * sim.config().control_hz / 5.0,
+    };
+    ok &= (0..5).all(|_| sim.step([turn, Actuation::default()]).is_ok());
+    let mut delta = (azimuth(&sim) - before).to_degrees();
+    while delta > 180.0 {
+        delta -= 360.0;
+    }
+    while delta < -180.0 {
+        delta += 360.0;
+    }
+    Case {
+        name: "straight tube μ=0: tip rotation (deg)".into(),
+        inputs: "r=1.5 mm tube, proximal rotation 90° over 5 steps".into(),
+        reference: 90.0,
+        simulated: if ok { delta.abs() } else { f64::NAN },
+        // The issue's bound is 2° absolute: 2/90 of the reference.
+        tolerance_pct: 100.0 * 2.0 / 90.0,
+    }
+}
+
+/// The device-level cases (straight tube advance and rotation).
+pub fn device_cases(gw: &super::DeviceConfig, cath: &super::DeviceConfig) -> Vec<Case> {
+    vec![tube_advance_case(gw, cath), tube_rotation_case(gw, cath)]
+}

@@ -1,0 +1,176 @@
+//! The simulator in kcl-mt and in a Y junction: reaching held-out targets with the scripted
+//! expert, staying inside the wall under random actions, determinism, branch selection.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use mtnav::anatomy::{Anatomy, AnatomyConfig, Branch, Split, Vec3};
+use mtnav::lumen::Lumen;
+use mtnav::scripted::{ScriptedController, ScriptedParams};
+use mtnav::sim::{Actuation, DeviceConfig, DeviceId, SimConfig, Simulator};
+use rand::{Rng, SeedableRng};
+
+fn devices() -> (DeviceConfig, DeviceConfig) {
+    (
+        DeviceConfig::load(Path::new("configs/devices/guidewire.toml")).unwrap(),
+        DeviceConfig::load(Path::new("configs/devices/catheter.toml")).unwrap(),
+    )
+}
+
+fn kcl() -> (Anatomy, Simulator) {
+    let a = Anatomy::load(Path::new("configs/anatomy/kcl-mt.toml")).unwrap();
+    let (gw, cath) = devices();
+    let cfg = SimConfig::load(Path::new("configs/sim.toml")).unwrap();
+    let sim = Simulator::new(&a, Arc::new(Lumen::new(&a)), gw, cath, cfg);
+    (a, sim)
+}
+
+#[test]
+fn scripted_expert_reaches_a_held_out_lica_and_rica_target() {
+    let (a, sim0) = kcl();
+    for region in ["lica", "rica"] {
+        let target = a
+            .region(region)
+            .unwrap()
+            .split(Split::Test)
+            .next()
+            .unwrap()
+            .clone();
+        let mut sim = sim0.clone();
+        let mut ctl = ScriptedController::new(&a, target.pos, ScriptedParams::default());
+        let mut reached = None;
+        for step in 1..=400 {
+            let act = ctl.act(&a, &sim);
+            sim.step(act).unwrap();
+            if (sim.tip(DeviceId::Guidewire) - target.point).norm() <= 5.0 {
+                reached = Some(step);
+                break;
+            }
+        }
+        assert!(
+            reached.is_some(),
+            "{region} test target 0 not reached in 400 steps"
+        );
+    }
+}
+
+#[test]
+fn random_actions_stay_inside_the_wall_without_nan_and_are_deterministic() {
+    let (_, sim0) = kcl();
+    let run = |steps: usize| {
+        let mut sim = sim0.clone();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut worst: f64 = f64::NEG_INFINITY;
+        let mut tips = Vec::with_capacity(steps);
+        for k in 0..steps {
+            let mut a = || Actuation {
+                translation_mm_s: rng.random_range(-1.0..=1.0) * 40.0 + 15.0,
+                rotation_rad_s: rng.random_range(-1.0..=1.0) * std::f64::consts::PI,
+            };
+            let act = [a(), a()];
+            sim.step(act).unwrap_or_else(|e| panic!("step {k}: {e}"));
+            worst = worst.max(sim.max_wall_excursion());
+            let tip = sim.tip(DeviceId::Guidewire);
+            assert!(tip.x.is_finite() && tip.y.is_finite() && tip.z.is_finite());
+            tips.push([tip, sim.tip(DeviceId::Catheter)]);
+            if k % 400 == 399 {
+                sim.reset();
+            }
+        }
+        (worst, tips)
+    };
+    let (worst, tips) = run(2000);
+    assert!(
+        worst <= 0.2,
+        "a device surface went {worst:.3} mm beyond the wall"
+    );
+    // Same seed, same actions: bit-identical tip trajectories.
+    let (_, again) = run(300);
+    assert_eq!(&tips[..300], &again[..]);
+}
+
+fn y_junction() -> Anatomy {
+    let toml = "id = \"y\"\ncenterlines = \".\"\n[frame]\nremap = [[1.0,0.0,0.0],[0.0,1.0,0.0],[0.0,0.0,1.0]]\n\
+                [insertion]\npoint_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, 1.0]\n[fluoroscopy]\nrot_z_deg = 0.0\nrot_x_deg = 0.0\n";
+    let cfg = AnatomyConfig::parse(Path::new("y.toml"), toml).unwrap();
+    let line = |name: &str, a: Vec3, b: Vec3, r: f64| {
+        let n = (b - a).norm().ceil() as usize;
+        let pts: Vec<Vec3> = (0..=n)
+            .map(|k| a + (b - a) * (k as f64 / n as f64))
+            .collect();
+        Branch::new(name.into(), pts.clone(), vec![r; pts.len()])
+    };
+    let j = Vec3::new(0.0, 0.0, 60.0);
+    let (s, c) = (35f64.to_radians().sin(), 35f64.to_radians().cos());
+    Anatomy::from_branches(
+        Path::new("y.toml"),
+        cfg,
+        vec![
+            line("trunk", Vec3::zeros(), j, 3.5),
+            line("left", j, j + Vec3::new(-s, 0.0, c) * 80.0, 3.0),
+            line("right", j, j + Vec3::new(s, 0.0, c) * 80.0, 3.0),
+        ],
+    )
+    .unwrap()
+}
+
+#[test]
+fn y_junction_the_tip_enters_the_branch_it_is_turned_toward() {
+    let a = y_junction();
+    let lumen = Arc::new(Lumen::new(&a));
+    let (gw, cath) = devices();
+    let cfg = SimConfig {
+        friction: 0.0,
+        ..SimConfig::default()
+    };
+    for (branch, side) in [("left", -1.0), ("right", 1.0)] {
+        let mut sim = Simulator::new(&a, lumen.clone(), gw.clone(), cath.clone(), cfg.clone());
+        let push = Actuation {
+            translation_mm_s: 40.0,
+            rotation_rad_s: 0.0,
+        };
+        // Bring the J tip out into the trunk.
+        for _ in 0..5 {
+            sim.step([push, Actuation::default()]).unwrap();
+        }
+        // Turn the wire until its tip leans toward the branch (±x), as an operator would.
+        for _ in 0..40 {
+            let tip = sim.tip(DeviceId::Guidewire);
+            let az = tip.y.atan2(tip.x);
+            let want: f64 = if side > 0.0 {
+                0.0
+            } else {
+                std::f64::consts::PI
+            };
+            let mut err = want - az;
+            while err > std::f64::consts::PI {
+                err -= std::f64::consts::TAU;
+            }
+            while err < -std::f64::consts::PI {
+                err += std::f64::consts::TAU;
+            }
+            if err.abs() < 0.15 {
+                break;
+            }
+            let w = (err * 7.5).clamp(-std::f64::consts::PI, std::f64::consts::PI);
+            sim.step([
+                Actuation {
+                    translation_mm_s: 0.0,
+                    rotation_rad_s: w,
+                },
+                Actuation::default(),
+            ])
+            .unwrap();
+        }
+        for _ in 0..14 {
+            sim.step([push, Actuation::default()]).unwrap();
+        }
+        let tip = sim.tip(DeviceId::Guidewire);
+        let on = &a.branches[a.snap(&tip).branch].name;
+        assert_eq!(
+            on, branch,
+            "tip at {tip:?} should be in the {branch} branch"
+        );
+        assert!(tip.z > 75.0, "tip went up the branch: {tip:?}");
+    }
+}
