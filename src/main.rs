@@ -19,6 +19,9 @@ struct Cli {
 /// The default anatomy config shipped with the project (kcl-mt, the paper's vessel model).
 pub const DEFAULT_ANATOMY: &str = "configs/anatomy/kcl-mt.toml";
 
+/// The default environment config (anatomy, devices, simulator, tracking, timeout).
+pub const DEFAULT_ENV: &str = "configs/env.toml";
+
 #[derive(Subcommand)]
 enum Command {
     /// Describe the vessel anatomy: branches, insertion point, LICA/RICA targets and path
@@ -34,7 +37,8 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         plot: Option<PathBuf>,
     },
-    /// The guidewire + catheter simulator: benchmark and validation against beam theory.
+    /// The guidewire + catheter simulator: benchmark, a scripted run to a target, and
+    /// validation against beam theory.
     Sim {
         #[command(subcommand)]
         what: SimCommand,
@@ -48,21 +52,42 @@ enum Command {
 
 #[derive(Subcommand)]
 enum SimCommand {
-    /// Random actions with both devices in the anatomy: control steps per second on one
-    /// thread, node count, substeps, solver iterations, episodes and sim_errors.
+    /// Random actions with both devices through the environment (training targets): control
+    /// steps per second on one thread, node count, substeps, solver iterations, episodes and
+    /// sim_errors.
     Bench {
         /// Control steps to run.
         #[arg(long, default_value_t = 2000)]
         steps: usize,
-        /// Steps per episode before a reset (the paper's timeout).
-        #[arg(long, default_value_t = 400)]
-        episode_steps: usize,
+        /// Observed devices (overrides the env config): single | dual.
+        #[arg(long)]
+        tracking: Option<mtnav::env::Tracking>,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Anatomy config (TOML).
-        #[arg(long, default_value = DEFAULT_ANATOMY)]
-        config: PathBuf,
+        /// Environment config (TOML).
+        #[arg(long, default_value = DEFAULT_ENV)]
+        env: PathBuf,
         /// Print one JSON object (keys `steps_per_second`, `sim_errors`, ...).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Drive both devices to one target with a policy and print the outcome (success,
+    /// procedure time, path ratio, wall force); optionally plot the anatomy with both devices'
+    /// final shapes and tip paths.
+    Run {
+        /// Target as region:split:index, e.g. lica:test:0 (index within the split).
+        #[arg(long)]
+        target: String,
+        /// Who drives: `scripted` (the privileged expert of src/scripted.rs).
+        #[arg(long, default_value = "scripted")]
+        policy: String,
+        /// Environment config (TOML).
+        #[arg(long, default_value = DEFAULT_ENV)]
+        env: PathBuf,
+        /// Write a figure (.png or .svg).
+        #[arg(long, value_name = "FILE")]
+        plot: Option<PathBuf>,
+        /// Print the final info as JSON.
         #[arg(long)]
         json: bool,
     },
@@ -110,17 +135,18 @@ fn main() -> ExitCode {
         Command::Sim { what } => match what {
             SimCommand::Bench {
                 steps,
-                episode_steps,
+                tracking,
                 seed,
-                config,
+                env,
                 json,
-            } => cli::sim::bench(
-                &cli::sim::default_files(&config),
-                steps,
-                episode_steps,
-                seed,
+            } => cli::sim::bench(&env, tracking, steps, seed, json),
+            SimCommand::Run {
+                target,
+                policy,
+                env,
+                plot,
                 json,
-            ),
+            } => cli::sim::run(&env, &target, &policy, plot.as_deref(), json),
             SimCommand::Validate { json } => cli::sim_validate::run(
                 json,
                 Path::new("configs/devices/guidewire.toml"),

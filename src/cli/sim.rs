@@ -1,117 +1,206 @@
 //! `mtnav sim bench` and `mtnav sim run`.
 
-use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::path::Path;
 use std::time::Instant;
 
+use anyhow::Context;
 use rand::{Rng, SeedableRng};
 use serde_json::json;
 
-use mtnav::anatomy::Anatomy;
-use mtnav::lumen::Lumen;
-use mtnav::sim::{Actuation, DeviceConfig, SimConfig, Simulator};
+use mtnav::anatomy::Split;
+use mtnav::env::{MtEnv, TargetRef, Tracking};
+use mtnav::plot::{self, Line, Markers, Scene, Shape, colours};
+use mtnav::scripted::{ScriptedController, ScriptedParams};
+use mtnav::sim::DeviceId;
 
-/// Config files a simulator is built from.
-pub struct SimFiles {
-    pub anatomy: PathBuf,
-    pub guidewire: PathBuf,
-    pub catheter: PathBuf,
-    pub sim: PathBuf,
+/// Loads the environment config, optionally overriding the tracking mode.
+fn load_env(env_config: &Path, tracking: Option<Tracking>) -> anyhow::Result<MtEnv> {
+    let mut cfg = mtnav::env::EnvConfig::load(env_config)?;
+    if let Some(t) = tracking {
+        cfg.tracking = t;
+    }
+    Ok(MtEnv::from_config(cfg)?)
 }
 
-/// Loads the anatomy, lumen and devices and builds a simulator.
-pub fn build(files: &SimFiles) -> anyhow::Result<(Anatomy, Simulator)> {
-    let anatomy = Anatomy::load(&files.anatomy)?;
-    let lumen = Arc::new(Lumen::new(&anatomy));
-    let gw = DeviceConfig::load(&files.guidewire)?;
-    let cath = DeviceConfig::load(&files.catheter)?;
-    let cfg = SimConfig::load(&files.sim)?;
-    let sim = Simulator::new(&anatomy, lumen, gw, cath, cfg);
-    Ok((anatomy, sim))
-}
-
-/// Random actions (uniform in [-1, 1] per device and axis, scaled to the limits), episodes of
-/// `episode_steps`, reset on a simulation error; prints control steps per second on one thread.
+/// Random actions (uniform in [-1, 1] per device and axis) through the environment on
+/// training targets; prints control steps per second on one thread, node count, substeps,
+/// solver iterations, episodes and sim_errors.
 pub fn bench(
-    files: &SimFiles,
+    env_config: &Path,
+    tracking: Option<Tracking>,
     steps: usize,
-    episode_steps: usize,
     seed: u64,
     json_out: bool,
 ) -> anyhow::Result<()> {
-    let (_, mut sim) = build(files)?;
-    let cfg = sim.config().clone();
+    let mut env = load_env(env_config, tracking)?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let (mut episodes, mut errors, mut in_episode) = (1usize, 0usize, 0usize);
-    let (mut iterations, mut substeps, mut converged, mut nodes) = (0usize, 0usize, 0usize, 0usize);
-    let mut max_force: f64 = 0.0;
+    let train = mtnav::env::list_targets(env.anatomy(), Split::Train);
+    let mut episodes = 1usize;
+    let mut errors = 0usize;
+    env.reset_to(&train[0], seed)?;
+    let mut nodes = 0usize;
+    let before = env.sim().totals();
     let t0 = Instant::now();
     for _ in 0..steps {
-        let mut a = || Actuation {
-            translation_mm_s: rng.random_range(-1.0..=1.0) * cfg.max_translation_mm_s,
-            rotation_rad_s: rng.random_range(-1.0..=1.0) * cfg.max_rotation_rad_s,
-        };
-        let act = [a(), a()];
-        match sim.step(act) {
-            Ok(s) => {
-                iterations += s.iterations;
-                substeps += s.substeps;
-                converged += s.converged_substeps;
-                max_force = max_force.max(s.max_normal_force);
-                in_episode += 1;
-            }
-            Err(_) => {
-                errors += 1;
-                in_episode = episode_steps;
-            }
+        let action: [f64; 4] = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
+        let tr = env.step_checked(&action)?;
+        nodes += env.sim().nodes().len();
+        if tr.info.sim_error.is_some() {
+            errors += 1;
         }
-        nodes += sim.nodes().len();
-        if in_episode >= episode_steps {
-            sim.reset();
+        if tr.terminated || tr.truncated {
+            let next = &train[rng.random_range(0..train.len())];
+            env.reset_to(next, seed + episodes as u64)?;
             episodes += 1;
-            in_episode = 0;
         }
     }
     let secs = t0.elapsed().as_secs_f64();
+    let after = env.sim().totals();
+    let substeps = after.substeps - before.substeps;
+    let its = (after.iterations - before.iterations) as f64 / substeps.max(1) as f64;
+    let conv =
+        (after.converged_substeps - before.converged_substeps) as f64 / substeps.max(1) as f64;
     let sps = steps as f64 / secs;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mean_nodes = nodes as f64 / steps.max(1) as f64;
-    let conv = converged as f64 / substeps.max(1) as f64;
-    let its = iterations as f64 / substeps.max(1) as f64;
+    let tracking = env.config().tracking;
+    let per_step = env.sim().config().substeps;
     if json_out {
         println!(
             "{}",
             serde_json::to_string_pretty(&json!({
                 "steps_per_second": sps, "steps": steps, "seconds": secs, "threads": 1, "cores": cores,
-                "mean_nodes": mean_nodes, "substeps_per_step": cfg.substeps,
+                "tracking": tracking.to_string(), "mean_nodes": mean_nodes, "substeps_per_step": per_step,
                 "mean_iterations_per_substep": its, "converged_fraction": conv,
-                "episodes": episodes, "sim_errors": errors, "max_normal_force_n": max_force,
+                "episodes": episodes, "sim_errors": errors, "max_normal_force_n": after.max_normal_force,
             }))?
         );
     } else {
         println!(
-            "sim bench: {steps} control steps of random actions, both devices, 1 thread ({cores} cores on this machine)"
+            "sim bench: {steps} control steps of random actions, both devices, {tracking} tracking, 1 thread ({cores} cores on this machine)"
         );
-        println!("  {:.0} control steps/s ({secs:.2} s)", sps);
+        println!("  {sps:.0} control steps/s ({secs:.2} s)");
         println!(
-            "  {:.0} nodes on average, {} substeps per step, {:.1} Gauss-Newton iterations per substep, {:.1} % of substeps converged",
-            mean_nodes,
-            cfg.substeps,
-            its,
+            "  {mean_nodes:.0} nodes on average, {per_step} substeps per step, {its:.1} Gauss-Newton iterations per substep, {:.1} % of substeps converged",
             100.0 * conv
         );
         println!(
-            "  {episodes} episodes of up to {episode_steps} steps, {errors} sim_errors, largest wall force {max_force:.3} N"
+            "  {episodes} episodes, {errors} sim_errors, largest wall force {:.3} N",
+            after.max_normal_force
         );
     }
     Ok(())
 }
 
-pub fn default_files(anatomy: &Path) -> SimFiles {
-    SimFiles {
-        anatomy: anatomy.to_path_buf(),
-        guidewire: "configs/devices/guidewire.toml".into(),
-        catheter: "configs/devices/catheter.toml".into(),
-        sim: "configs/sim.toml".into(),
+/// Drives the devices to one target with a policy (for now the scripted expert), prints the
+/// outcome with the paper's metrics and optionally plots the result.
+pub fn run(
+    env_config: &Path,
+    target: &str,
+    policy: &str,
+    plot_path: Option<&Path>,
+    json_out: bool,
+) -> anyhow::Result<()> {
+    if policy != "scripted" {
+        anyhow::bail!("unknown policy `{policy}` (available: scripted)");
     }
+    let target: TargetRef = target.parse()?;
+    let mut env = load_env(env_config, None)?;
+    env.reset_to(&target, 0)?;
+    let anatomy = env.anatomy().clone();
+    let (_, t) = target.resolve(&anatomy)?;
+    let mut ctl = ScriptedController::new(&anatomy, t.pos, ScriptedParams::default());
+    let limits = env.sim().config().clone();
+    let mut trail: [Vec<[f64; 2]>; 2] = [Vec::new(), Vec::new()];
+    let record = |env: &MtEnv, trail: &mut [Vec<[f64; 2]>; 2]| {
+        for d in DeviceId::BOTH {
+            trail[d.index()].push(anatomy.fluoro.project(&env.sim().tip(d)));
+        }
+    };
+    record(&env, &mut trail);
+    let info = loop {
+        let act = ctl.act(&anatomy, env.sim());
+        let a = [
+            act[0].translation_mm_s / limits.max_translation_mm_s,
+            act[0].rotation_rad_s / limits.max_rotation_rad_s,
+            act[1].translation_mm_s / limits.max_translation_mm_s,
+            act[1].rotation_rad_s / limits.max_rotation_rad_s,
+        ];
+        let tr = env.step_checked(&a)?;
+        record(&env, &mut trail);
+        if tr.terminated || tr.truncated {
+            break tr.info;
+        }
+    };
+    if json_out {
+        println!("{}", serde_json::to_string_pretty(&info)?);
+    } else {
+        let outcome = if info.success {
+            "reached"
+        } else if let Some(e) = &info.sim_error {
+            e.as_str()
+        } else {
+            "timeout"
+        };
+        println!("target {target} ({policy} policy): {outcome}");
+        println!(
+            "  steps {}, procedure time {:.1} s, path ratio {:.1} %, remaining path {:.1} mm of {:.1} mm, max wall force {:.3} N",
+            info.steps,
+            info.procedure_time_s,
+            100.0 * info.path_ratio,
+            info.path_length_mm,
+            info.initial_path_length_mm,
+            info.max_contact_force_n
+        );
+        println!(
+            "  inserted: guidewire {:.0} mm, catheter {:.0} mm",
+            env.sim().inserted(DeviceId::Guidewire),
+            env.sim().inserted(DeviceId::Catheter)
+        );
+    }
+    if let Some(path) = plot_path {
+        let mut scene = Scene::anatomy(&anatomy);
+        scene.title = format!("{target}: {policy} policy, {} steps", info.steps);
+        // The catheter is drawn wide and first, so the wire inside it stays visible.
+        for (d, c, name, width) in [
+            (DeviceId::Catheter, colours::CATHETER, "catheter", 6),
+            (DeviceId::Guidewire, colours::GUIDEWIRE, "guidewire", 2),
+        ] {
+            scene.lines.push(Line {
+                points: trail[d.index()].clone(),
+                colour: lighten(c),
+                width_px: 1,
+                label: Some(format!("{name} tip path")),
+            });
+            scene.lines.push(Line {
+                points: env
+                    .sim()
+                    .device_points(d)
+                    .iter()
+                    .map(|p| anatomy.fluoro.project(p))
+                    .collect(),
+                colour: c,
+                width_px: width,
+                label: Some(format!("{name} (final)")),
+            });
+        }
+        scene.markers.push(Markers {
+            points: vec![anatomy.fluoro.project(&env.target_point())],
+            colour: colours::TEST,
+            size_px: 6,
+            shape: Shape::Cross,
+            label: Some("target".into()),
+        });
+        plot::save(&scene, path, 1100)
+            .with_context(|| format!("writing the plot {}", path.display()))?;
+        if !json_out {
+            println!("wrote {}", path.display());
+        }
+    }
+    Ok(())
+}
+
+fn lighten(c: plot::Rgb) -> plot::Rgb {
+    let l = |v: u8| (v as u16 + (255 - v as u16) / 2) as u8;
+    (l(c.0), l(c.1), l(c.2))
 }

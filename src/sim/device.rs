@@ -21,7 +21,7 @@ pub struct DeviceConfig {
     pub tip_angle_rad: f64,
 }
 
-/// A device config could not be used.
+/// A device or simulator config could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum DeviceError {
     #[error("{path}: cannot read: {source}")]
@@ -30,7 +30,7 @@ pub enum DeviceError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{path}: invalid device config: {message}")]
+    #[error("{path}: invalid config: {message}")]
     Invalid { path: String, message: String },
 }
 

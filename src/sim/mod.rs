@@ -53,7 +53,15 @@ pub struct SimConfig {
     pub friction: f64,
     pub contact_stiffness_n_per_mm: f64,
     pub axial_stiffness_n: f64,
+    /// Catheter insertion at reset (mm).
     pub initial_insertion_mm: f64,
+    /// How far the guidewire tip starts ahead of the catheter tip (mm).
+    #[serde(default = "default_wire_lead")]
+    pub initial_wire_lead_mm: f64,
+}
+
+fn default_wire_lead() -> f64 {
+    5.0
 }
 
 impl Default for SimConfig {
@@ -68,6 +76,7 @@ impl Default for SimConfig {
             contact_stiffness_n_per_mm: 50.0,
             axial_stiffness_n: 200.0,
             initial_insertion_mm: 10.0,
+            initial_wire_lead_mm: default_wire_lead(),
         }
     }
 }
@@ -83,10 +92,25 @@ impl SimConfig {
             path: name.clone(),
             message: e.message().to_string(),
         })?;
-        if !(cfg.control_hz > 0.0 && cfg.substeps >= 1 && cfg.iterations_per_substep >= 1) {
+        let checks = [
+            ("control_hz", cfg.control_hz > 0.0),
+            ("max_translation_mm_s", cfg.max_translation_mm_s > 0.0),
+            ("max_rotation_rad_s", cfg.max_rotation_rad_s > 0.0),
+            ("substeps", cfg.substeps >= 1),
+            ("iterations_per_substep", cfg.iterations_per_substep >= 1),
+            ("friction", cfg.friction >= 0.0),
+            (
+                "contact_stiffness_n_per_mm",
+                cfg.contact_stiffness_n_per_mm > 0.0,
+            ),
+            ("axial_stiffness_n", cfg.axial_stiffness_n > 0.0),
+            ("initial_insertion_mm", cfg.initial_insertion_mm >= 0.0),
+            ("initial_wire_lead_mm", cfg.initial_wire_lead_mm.is_finite()),
+        ];
+        if let Some((field, _)) = checks.iter().find(|(_, ok)| !ok) {
             return Err(DeviceError::Invalid {
                 path: name,
-                message: "need control_hz > 0, substeps >= 1, iterations_per_substep >= 1".into(),
+                message: format!("`{field}` is out of range"),
             });
         }
         Ok(cfg)
@@ -159,6 +183,8 @@ pub struct Simulator {
     params: SolverParams,
     normal_force: Vec<f64>,
     time: f64,
+    /// Solver work summed over all steps since construction (for benchmarks).
+    totals: StepStats,
 }
 
 impl Simulator {
@@ -201,6 +227,7 @@ impl Simulator {
             params,
             normal_force: Vec::new(),
             time: 0.0,
+            totals: StepStats::default(),
         };
         sim.reset();
         sim
@@ -263,6 +290,18 @@ impl Simulator {
                 .clamp(-self.cfg.max_rotation_rad_s, self.cfg.max_rotation_rad_s)
         });
         let mut stats = StepStats::default();
+        // On failure the simulator returns to the state before this step.
+        let saved = (
+            self.inserted,
+            self.rotation,
+            self.s.clone(),
+            self.rod.x.clone(),
+        );
+        let restore = |sim: &mut Simulator, err: SimError| {
+            (sim.inserted, sim.rotation, sim.s, sim.rod.x) = saved.clone();
+            sim.update_material();
+            err
+        };
         for sub in 0..self.cfg.substeps {
             let old_s = std::mem::take(&mut self.s);
             let old_x = std::mem::take(&mut self.rod.x);
@@ -319,31 +358,41 @@ impl Simulator {
                 friction: self.cfg.friction,
                 slip_epsilon: 0.01,
             };
-            let report = self
-                .rod
-                .solve(
-                    &Loads::default(),
-                    Some(&contact),
-                    &slip_ref,
-                    &self.params,
-                    &mut self.ws,
-                )
-                .map_err(|source| SimError::Solve {
-                    substep: sub,
-                    source,
-                })?;
+            let solved = self.rod.solve(
+                &Loads::default(),
+                Some(&contact),
+                &slip_ref,
+                &self.params,
+                &mut self.ws,
+            );
+            let report = match solved {
+                Ok(r) => r,
+                Err(source) => {
+                    return Err(restore(
+                        self,
+                        SimError::Solve {
+                            substep: sub,
+                            source,
+                        },
+                    ));
+                }
+            };
             if self
                 .rod
                 .x
                 .iter()
                 .any(|x| !(x.x.is_finite() && x.y.is_finite() && x.z.is_finite()))
             {
-                return Err(SimError::Solve {
-                    substep: sub,
-                    source: SolveError::NonFinite {
-                        iteration: report.iterations,
+                let source = SolveError::NonFinite {
+                    iteration: report.iterations,
+                };
+                return Err(restore(
+                    self,
+                    SimError::Solve {
+                        substep: sub,
+                        source,
                     },
-                });
+                ));
             }
             stats.substeps += 1;
             stats.iterations += report.iterations;
@@ -353,6 +402,10 @@ impl Simulator {
         }
         self.normal_force.clone_from(&self.ws.normal_force);
         self.time += 1.0 / self.cfg.control_hz;
+        self.totals.substeps += stats.substeps;
+        self.totals.iterations += stats.iterations;
+        self.totals.converged_substeps += stats.converged_substeps;
+        self.totals.max_normal_force = self.totals.max_normal_force.max(stats.max_normal_force);
         Ok(stats)
     }
 
@@ -481,11 +534,19 @@ impl Simulator {
     }
 
     /// Simulated time since reset (s).
+    /// Solver work summed over every step since construction (substeps, Gauss–Newton
+    /// iterations, converged substeps, largest normal force).
+    pub fn totals(&self) -> StepStats {
+        self.totals
+    }
+
     pub fn time(&self) -> f64 {
         self.time
     }
 
-    /// The point of a device `from_tip` mm behind its tip (along the shared centreline).
+    /// The point of a device `from_tip` mm behind its tip (along the shared centreline). For a
+    /// device inserted less than `from_tip`, the point lies on the insertion line outside the
+    /// body (the sheath).
     pub fn point_from_tip(&self, d: DeviceId, from_tip: f64) -> Vec3 {
         interpolate(
             &self.s,
