@@ -9,6 +9,7 @@
 
 pub mod anatomy;
 pub mod atomic;
+pub mod demo;
 pub mod env;
 pub mod fluoro;
 pub mod lumen;
