@@ -15,6 +15,7 @@ pub mod fluoro;
 pub mod lumen;
 pub mod nn;
 pub mod plot;
+pub mod record;
 pub mod rl;
 pub mod scripted;
 pub mod sim;

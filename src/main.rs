@@ -43,10 +43,65 @@ enum Command {
         #[command(subcommand)]
         what: SimCommand,
     },
+    /// The recording studio: drive the guidewire (arrows) and catheter (W/A/S/D) from the
+    /// keyboard in a full-screen terminal app, one MCAP demonstration per target; `--auto`
+    /// records the scripted expert instead (no terminal needed).
+    Record {
+        /// Target branch: lica | rica.
+        #[arg(long)]
+        branch: String,
+        /// First training target (index within the branch's 20 training targets).
+        #[arg(long, default_value_t = 0)]
+        target: usize,
+        /// Visit every STRIDE-th training target from there (2: ten spread over twenty).
+        #[arg(long, default_value_t = 2)]
+        stride: usize,
+        /// Directory for the demonstrations (created if missing).
+        #[arg(long, default_value = "demos")]
+        out: PathBuf,
+        /// Record the scripted demonstrator instead of the keyboard.
+        #[arg(long)]
+        auto: bool,
+        /// Demonstrations to record (the paper: 10 per branch).
+        #[arg(long, default_value_t = 10)]
+        count: usize,
+        /// Observed devices in the recorded observations (overrides the env config).
+        #[arg(long)]
+        tracking: Option<mtnav::env::Tracking>,
+        /// Environment config (TOML).
+        #[arg(long, default_value = DEFAULT_ENV)]
+        env: PathBuf,
+    },
+    /// Demonstration files: list a directory, plot one.
+    Demos {
+        #[command(subcommand)]
+        what: DemosCommand,
+    },
     /// Release-mode benchmarks (measured numbers; run with `cargo run --release`).
     Bench {
         #[command(subcommand)]
         what: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum DemosCommand {
+    /// One row per demonstration: file, branch, target, steps, success, procedure time,
+    /// demonstrator; unreadable files are reported as warnings.
+    Ls {
+        /// Directory of .mcap demonstrations.
+        dir: PathBuf,
+    },
+    /// Both tips' 2D paths over the anatomy (like the paper's Fig. 3a).
+    Plot {
+        /// A demonstration (.mcap).
+        file: PathBuf,
+        /// Figure to write (.png or .svg).
+        #[arg(long)]
+        out: PathBuf,
+        /// Environment config naming the anatomy (TOML).
+        #[arg(long, default_value = DEFAULT_ENV)]
+        env: PathBuf,
     },
 }
 
@@ -152,6 +207,29 @@ fn main() -> ExitCode {
                 Path::new("configs/devices/guidewire.toml"),
                 Path::new("configs/devices/catheter.toml"),
             ),
+        },
+        Command::Record {
+            branch,
+            target,
+            stride,
+            out,
+            auto,
+            count,
+            tracking,
+            env,
+        } => cli::record::record(&cli::record::RecordArgs {
+            env: &env,
+            branch: &branch,
+            target,
+            stride,
+            out: &out,
+            auto,
+            count,
+            tracking,
+        }),
+        Command::Demos { what } => match what {
+            DemosCommand::Ls { dir } => cli::record::ls(&dir),
+            DemosCommand::Plot { file, out, env } => cli::record::plot_demo(&file, &out, &env),
         },
         Command::Bench { what } => match what {
             BenchCommand::Lumen { config, json } => cli::anatomy::bench_lumen(&config, json),

@@ -268,12 +268,21 @@ fn draw<DB: DrawingBackend>(
     let mut legend = false;
     for l in &scene.lines {
         let style = rgb(l.colour).stroke_width(l.width_px);
-        let series = chart
-            .draw_series(LineSeries::new(
+        // Wide strokes are drawn segment by segment: a joined wide polyline gets miter spikes
+        // where it turns back on itself (a tip trail that retracts and advances again).
+        let series = if l.width_px > 1 {
+            chart.draw_series(
+                l.points
+                    .windows(2)
+                    .map(|w| PathElement::new(vec![(w[0][0], w[0][1]), (w[1][0], w[1][1])], style)),
+            )
+        } else {
+            chart.draw_series(LineSeries::new(
                 l.points.iter().map(|p| (p[0], p[1])),
                 style,
             ))
-            .map_err(e)?;
+        }
+        .map_err(e)?;
         if let Some(label) = &l.label {
             legend = true;
             let c = rgb(l.colour);

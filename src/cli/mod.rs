@@ -3,5 +3,6 @@
 
 pub mod anatomy;
 pub mod bench_nn;
+pub mod record;
 pub mod sim;
 pub mod sim_validate;

@@ -1,0 +1,31 @@
+//! The scripted demonstrator (`mtnav record --auto`): the privileged expert of
+//! `crate::scripted` drives, its speeds snapped to the same 81-action discrete set a person
+//! uses, and the session records the same messages with demonstrator = scripted.
+
+use crate::demo::{ActionId, nearest};
+use crate::scripted::{ScriptedController, ScriptedParams};
+
+use super::session::{Outcome, RecordError, Session};
+
+/// One scripted attempt on the session's current target: steps until the episode ends.
+pub fn drive_one(session: &mut Session) -> Result<Outcome, RecordError> {
+    let anatomy = session.env().anatomy().clone();
+    let (_, target) = session.target().resolve(&anatomy)?;
+    let mut ctl = ScriptedController::new(&anatomy, target.pos, ScriptedParams::default());
+    loop {
+        if let Some(o) = session.outcome() {
+            return Ok(o.clone());
+        }
+        let sim = session.env().sim();
+        let cfg = sim.config();
+        let act = ctl.act(&anatomy, sim);
+        let a = [
+            act[0].translation_mm_s / cfg.max_translation_mm_s,
+            act[0].rotation_rad_s / cfg.max_rotation_rad_s,
+            act[1].translation_mm_s / cfg.max_translation_mm_s,
+            act[1].rotation_rad_s / cfg.max_rotation_rad_s,
+        ];
+        let id: ActionId = nearest(&a);
+        session.step(id)?;
+    }
+}
