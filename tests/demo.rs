@@ -660,3 +660,30 @@ fn discard_deletes_and_bad_steps_are_rejected() {
     assert_eq!(d.steps.len(), 1);
     assert!(!d.summary.complete);
 }
+
+#[test]
+fn damaged_files_never_panic_and_flipped_chunk_bytes_are_caught() {
+    let dir = scratch("fuzz");
+    let (path, _, _) = write_demo(&dir, 8, 40);
+    let bytes = std::fs::read(&path).unwrap();
+    let bad = dir.join("damaged.mcap");
+    // Every truncation point on a coarse grid is an error.
+    for i in 0..60 {
+        let cut = i * bytes.len() / 60;
+        std::fs::write(&bad, &bytes[..cut]).unwrap();
+        assert!(read_demo(&bad).is_err(), "cut at {cut} of {}", bytes.len());
+    }
+    // Single-byte flips anywhere: never a panic or an abort, always an error.
+    let mut caught = 0;
+    for i in 0..200 {
+        let pos = 8 + i * (bytes.len() - 16) / 200;
+        let mut b = bytes.clone();
+        b[pos] ^= 0x5a;
+        std::fs::write(&bad, &b).unwrap();
+        if read_demo(&bad).is_err() {
+            caught += 1;
+        }
+    }
+    // Chunk, data-section and summary-section CRCs plus the structure catch every flip.
+    assert_eq!(caught, 200, "only {caught} of 200 flips detected");
+}

@@ -24,38 +24,133 @@ const EXPECTED: [(&str, &str); 4] = [
     (TOPIC_SCENE, SCHEMA_SCENE.0),
 ];
 
-fn check_channel(path: &Path, channel: &mcap::Channel) -> Result<(), DemoError> {
-    let Some(&(_, want)) = EXPECTED.iter().find(|(t, _)| *t == channel.topic) else {
-        return Ok(()); // other topics are allowed and ignored
+/// Checks a known topic's schema name and encodings (other topics are allowed and ignored).
+fn check_channel(
+    path: &Path,
+    topic: &str,
+    schema: Option<&(String, String)>,
+    message_encoding: &str,
+) -> Result<(), DemoError> {
+    let Some(&(_, want)) = EXPECTED.iter().find(|(t, _)| *t == topic) else {
+        return Ok(());
     };
     let wrong = |expected: String, found: String| DemoError::WrongSchema {
         path: path.to_path_buf(),
-        topic: channel.topic.clone(),
+        topic: topic.to_string(),
         expected,
         found,
     };
-    let Some(schema) = channel.schema.as_ref() else {
+    let Some((name, encoding)) = schema else {
         return Err(wrong(format!("schema `{want}`"), "no schema".into()));
     };
-    if schema.name != want {
+    if name != want {
         return Err(wrong(
             format!("schema `{want}`"),
-            format!("schema `{}`", schema.name),
+            format!("schema `{name}`"),
         ));
     }
-    if schema.encoding != "jsonschema" {
+    if encoding != "jsonschema" {
         return Err(wrong(
             "schema encoding `jsonschema`".into(),
-            format!("`{}`", schema.encoding),
+            format!("`{encoding}`"),
         ));
     }
-    if channel.message_encoding != "json" {
+    if message_encoding != "json" {
         return Err(wrong(
             "message encoding `json`".into(),
-            format!("`{}`", channel.message_encoding),
+            format!("`{message_encoding}`"),
         ));
     }
     Ok(())
+}
+
+/// Largest record (or decompressed chunk) accepted (bytes). A demonstration's largest record
+/// is a ~1 MiB chunk; a corrupt length field beyond this is an error, not a huge allocation.
+const RECORD_LENGTH_LIMIT: usize = 64 << 20;
+
+/// What one pass over the MCAP records found.
+#[derive(Default)]
+struct Raw {
+    metadata: Option<std::collections::BTreeMap<String, String>>,
+    /// (topic, message bytes) in file order.
+    messages: Vec<(String, Vec<u8>)>,
+    topics: std::collections::BTreeSet<String>,
+}
+
+/// One strict pass over every record: magics, lengths (bounded), chunk CRCs (checked before
+/// any record of the chunk is used), data and summary section CRCs, channels' schemas.
+fn scan(path: &Path, bytes: &[u8]) -> Result<Raw, DemoError> {
+    use std::collections::HashMap;
+    use std::io::Read;
+
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+
+    let mcap_err = |source| DemoError::Mcap {
+        path: path.to_path_buf(),
+        source,
+    };
+    let options = LinearReaderOptions::default()
+        .with_prevalidate_chunk_crcs(true)
+        .with_validate_chunk_crcs(true)
+        .with_validate_data_section_crc(true)
+        .with_validate_summary_section_crc(true)
+        .with_check_finishes_after_end_magic(true)
+        .with_record_length_limit(RECORD_LENGTH_LIMIT);
+    let mut reader = LinearReader::new_with_options(options);
+    let mut input = bytes;
+    let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
+    let mut channels: HashMap<u16, String> = HashMap::new();
+    let mut raw = Raw::default();
+    let mut saw_footer = false;
+    while let Some(event) = reader.next_event() {
+        match event.map_err(mcap_err)? {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = input.read(reader.insert(need)).unwrap_or(0);
+                reader.notify_read(n);
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                match mcap::parse_record(opcode, data).map_err(mcap_err)? {
+                    Record::Schema { header, .. } => {
+                        schemas.insert(header.id, (header.name, header.encoding));
+                    }
+                    Record::Channel(c) => {
+                        let schema = if c.schema_id == 0 {
+                            None
+                        } else {
+                            Some(schemas.get(&c.schema_id).ok_or_else(|| {
+                                mcap_err(mcap::McapError::UnknownSchema(
+                                    c.topic.clone(),
+                                    c.schema_id,
+                                ))
+                            })?)
+                        };
+                        check_channel(path, &c.topic, schema, &c.message_encoding)?;
+                        raw.topics.insert(c.topic.clone());
+                        channels.insert(c.id, c.topic);
+                    }
+                    Record::Message { header, data } => {
+                        let topic = channels.get(&header.channel_id).ok_or_else(|| {
+                            mcap_err(mcap::McapError::UnknownChannel(
+                                header.sequence,
+                                header.channel_id,
+                            ))
+                        })?;
+                        raw.messages.push((topic.clone(), data.into_owned()));
+                    }
+                    // The first `mtnav.demo` record counts.
+                    Record::Metadata(m) if m.name == METADATA_NAME && raw.metadata.is_none() => {
+                        raw.metadata = Some(m.metadata);
+                    }
+                    Record::Footer(_) => saw_footer = true,
+                    _ => {}
+                }
+            }
+        }
+    }
+    if !saw_footer {
+        return Err(mcap_err(mcap::McapError::UnexpectedEof));
+    }
+    Ok(raw)
 }
 
 fn parse<T: serde::de::DeserializeOwned>(
@@ -98,24 +193,20 @@ pub fn read_demo(path: &Path) -> Result<Demo, DemoError> {
         action: "cannot read",
         source,
     })?;
-    let mcap_err = |source| DemoError::Mcap {
+    // Both magics and the footer first: the usual truncation is reported before anything else.
+    mcap::read::footer(&bytes).map_err(|source| DemoError::Mcap {
         path: path.to_path_buf(),
         source,
-    };
-    // Both magics and the footer: catches truncation before anything else.
-    mcap::read::footer(&bytes).map_err(mcap_err)?;
+    })?;
+    // The parser is not ours: a panic in it on a damaged file becomes an error too.
+    let raw = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| scan(path, &bytes)))
+        .map_err(|_| DemoError::Invalid {
+            path: path.to_path_buf(),
+            field: "MCAP".into(),
+            cause: "the MCAP parser failed on this file (corrupt)".into(),
+        })??;
 
-    // Metadata records (outside chunks) and a full structural pass.
-    let mut meta_record = None;
-    for record in mcap::read::LinearReader::new(&bytes).map_err(mcap_err)? {
-        if let Record::Metadata(m) = record.map_err(mcap_err)?
-            && m.name == METADATA_NAME
-            && meta_record.is_none()
-        {
-            meta_record = Some(m.metadata);
-        }
-    }
-    let Some(record) = meta_record else {
+    let Some(record) = raw.metadata else {
         return Err(DemoError::MissingMetadata {
             path: path.to_path_buf(),
             what: format!("no `{METADATA_NAME}` metadata record"),
@@ -148,23 +239,14 @@ pub fn read_demo(path: &Path) -> Result<Demo, DemoError> {
         });
     }
 
-    // Channels declared in the summary section, then every message.
-    if let Some(summary) = mcap::read::Summary::read(&bytes).map_err(mcap_err)? {
-        for channel in summary.channels.values() {
-            check_channel(path, channel)?;
-        }
-    }
     let mut steps: Vec<DemoStep> = Vec::new();
     let mut demo_summary: Option<DemoSummary> = None;
-    let mut saw_step_topic = false;
-    for message in mcap::read::MessageStream::new(&bytes).map_err(mcap_err)? {
-        let message = message.map_err(mcap_err)?;
-        check_channel(path, &message.channel)?;
-        match message.channel.topic.as_str() {
+    let saw_step_topic = raw.topics.contains(TOPIC_STEP);
+    for (topic, data) in &raw.messages {
+        match topic.as_str() {
             TOPIC_STEP => {
-                saw_step_topic = true;
                 let what = format!("{TOPIC_STEP} message {}", steps.len() + 1);
-                steps.push(parse(path, what, &message.data)?);
+                steps.push(parse(path, what, data)?);
             }
             TOPIC_SUMMARY => {
                 if demo_summary.is_some() {
@@ -174,11 +256,7 @@ pub fn read_demo(path: &Path) -> Result<Demo, DemoError> {
                         "more than one summary message",
                     ));
                 }
-                demo_summary = Some(parse(
-                    path,
-                    format!("{TOPIC_SUMMARY} message"),
-                    &message.data,
-                )?);
+                demo_summary = Some(parse(path, format!("{TOPIC_SUMMARY} message"), data)?);
             }
             _ => {}
         }
