@@ -1,10 +1,14 @@
 //! Symmetric positive-definite banded matrices and their in-place Cholesky solve.
 //!
-//! The rod's Gauss–Newton system couples each node with its neighbours up to two nodes away
-//! (the bending stencil), so with 3 unknowns per node its half-bandwidth is 8 and the solve is
+//! The rod's Newton system couples each node with its neighbours up to two nodes away (the
+//! bending stencil), so with 3 unknowns per node its half-bandwidth is 8 and the solve is
 //! O(n · 8²): linear in the number of nodes, like BeamAdapter's block-tridiagonal solve.
+//!
+//! Storage: row-major lower band. Row i holds columns i − bw ..= i contiguously (entries left
+//! of column 0 are zero padding), so every inner product of the factorisation and both
+//! triangular solves run over contiguous slices, without index arithmetic per entry.
 
-/// Lower band of a symmetric n×n matrix: `a[i][k]` holds entry (i, i − k), k = 0..=bw.
+/// Lower band of a symmetric n×n matrix: row i stores entries (i, i − bw) ..= (i, i).
 #[derive(Debug, Clone)]
 pub struct BandMatrix {
     n: usize,
@@ -25,6 +29,10 @@ impl BandMatrix {
         self.n
     }
 
+    pub fn bandwidth(&self) -> usize {
+        self.bw
+    }
+
     /// Resizes and zeroes, reusing the allocation.
     pub fn reset(&mut self, n: usize) {
         self.n = n;
@@ -34,8 +42,8 @@ impl BandMatrix {
 
     #[inline]
     fn idx(&self, i: usize, j: usize) -> usize {
-        debug_assert!(j <= i && i - j <= self.bw);
-        i * (self.bw + 1) + (i - j)
+        debug_assert!(j <= i && i - j <= self.bw && i < self.n);
+        i * (self.bw + 1) + (j + self.bw - i)
     }
 
     /// Adds `v` to entry (i, j) (and, by symmetry, (j, i)); entries outside the band panic in
@@ -45,6 +53,33 @@ impl BandMatrix {
         let (i, j) = if i >= j { (i, j) } else { (j, i) };
         let k = self.idx(i, j);
         self.data[k] += v;
+    }
+
+    /// Adds the 3×3 block `m` at rows i0.., columns j0.. (i0 ≥ j0). For i0 = j0 (a diagonal
+    /// block, symmetric) only its lower triangle is used; for i0 > j0 the whole block must lie
+    /// in the band (i0 + 2 − j0 ≤ bw).
+    #[inline]
+    pub fn add_block3(&mut self, i0: usize, j0: usize, m: &nalgebra::Matrix3<f64>) {
+        debug_assert!(i0 >= j0 && i0 + 3 <= self.n);
+        let w = self.bw + 1;
+        let base = i0 * w + j0 + self.bw - i0;
+        // Entry (i0 + r, j0 + c) sits at base + r·(w − 1) + c.
+        let rows = &mut self.data[base..base + 2 * w + 1];
+        if i0 == j0 {
+            for r in 0..3 {
+                for c in 0..=r {
+                    rows[r * (w - 1) + c] += m[(r, c)];
+                }
+            }
+        } else {
+            debug_assert!(i0 + 2 - j0 <= self.bw);
+            for r in 0..3 {
+                let o = r * (w - 1);
+                rows[o] += m[(r, 0)];
+                rows[o + 1] += m[(r, 1)];
+                rows[o + 2] += m[(r, 2)];
+            }
+        }
     }
 
     #[inline]
@@ -67,54 +102,113 @@ impl BandMatrix {
 
     /// Adds `v` to every diagonal entry.
     pub fn add_diagonal(&mut self, v: &[f64]) {
-        for (i, d) in v.iter().enumerate().take(self.n) {
-            let k = self.idx(i, i);
-            self.data[k] += d;
+        let w = self.bw + 1;
+        for (row, d) in self.data.chunks_exact_mut(w).zip(v) {
+            row[w - 1] += d;
         }
+    }
+
+    /// Adds `s · v[i]` to diagonal entry i.
+    pub fn add_scaled_diagonal(&mut self, s: f64, v: &[f64]) {
+        let w = self.bw + 1;
+        for (row, d) in self.data.chunks_exact_mut(w).zip(v) {
+            row[w - 1] += s * d;
+        }
+    }
+
+    /// Diagonal entry i.
+    #[inline]
+    pub fn diagonal(&self, i: usize) -> f64 {
+        self.data[i * (self.bw + 1) + self.bw]
+    }
+
+    /// The quadratic form vᵀ A v.
+    pub fn quad_form(&self, v: &[f64]) -> f64 {
+        let (bw, w) = (self.bw, self.bw + 1);
+        let mut s = 0.0;
+        for (i, row) in self.data.chunks_exact(w).enumerate().take(self.n) {
+            let k0 = i.saturating_sub(bw);
+            let o0 = k0 + bw - i;
+            s += v[i] * (row[bw] * v[i] + 2.0 * dot(&row[o0..bw], &v[k0..i]));
+        }
+        s
     }
 
     /// Factorises in place (A = L Lᵀ). Returns false if the matrix is not positive definite.
     pub fn cholesky(&mut self) -> bool {
-        let (n, bw) = (self.n, self.bw);
-        for i in 0..n {
-            let j0 = i.saturating_sub(bw);
-            for j in j0..=i {
-                let mut s = self.data[self.idx(i, j)];
-                let k0 = j0.max(j.saturating_sub(bw));
-                for k in k0..j {
-                    s -= self.data[self.idx(i, k)] * self.data[self.idx(j, k)];
-                }
-                if i == j {
-                    if !(s > 0.0 && s.is_finite()) {
-                        return false;
-                    }
-                    let k = self.idx(i, i);
-                    self.data[k] = s.sqrt();
-                } else {
-                    let k = self.idx(i, j);
-                    self.data[k] = s / self.data[self.idx(j, j)];
-                }
-            }
+        // The rod's bandwidth (8) gets a copy with a constant row width, so the compiler can
+        // unroll the short inner products.
+        if self.bw == 8 {
+            cholesky_rows(&mut self.data, self.n, 8)
+        } else {
+            cholesky_rows(&mut self.data, self.n, self.bw)
         }
-        true
     }
 
     /// Solves L Lᵀ x = b in place after [`cholesky`](Self::cholesky).
     pub fn solve_in_place(&self, b: &mut [f64]) {
-        let (n, bw) = (self.n, self.bw);
-        for i in 0..n {
-            let mut s = b[i];
-            for k in i.saturating_sub(bw)..i {
-                s -= self.data[self.idx(i, k)] * b[k];
-            }
-            b[i] = s / self.data[self.idx(i, i)];
+        if self.bw == 8 {
+            solve_rows(&self.data, self.n, 8, b)
+        } else {
+            solve_rows(&self.data, self.n, self.bw, b)
         }
-        for i in (0..n).rev() {
-            let mut s = b[i];
-            for k in (i + 1)..(i + bw + 1).min(n) {
-                s -= self.data[self.idx(k, i)] * b[k];
-            }
-            b[i] = s / self.data[self.idx(i, i)];
+    }
+}
+
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Row-oriented banded Cholesky: L(i, j) = (A(i, j) − Σ_k L(i, k) L(j, k)) / L(j, j), with the
+/// sum over the columns both rows store, i.e. a dot product of two contiguous slices.
+#[inline(always)]
+fn cholesky_rows(data: &mut [f64], n: usize, bw: usize) -> bool {
+    let w = bw + 1;
+    let data = &mut data[..n * w];
+    for i in 0..n {
+        let (done, rest) = data.split_at_mut(i * w);
+        let row_i = &mut rest[..w];
+        // Columns j = i − bw + o for o = o0..bw (o0 skips the padding left of column 0).
+        let o0 = bw.saturating_sub(i);
+        for o in o0..bw {
+            let j = i + o - bw;
+            let row_j = &done[j * w..(j + 1) * w];
+            // Shared columns k = i − bw .. j − 1: row i offsets 0..o, row j offsets bw − o..bw.
+            let s = row_i[o] - dot(&row_i[..o], &row_j[bw - o..bw]);
+            row_i[o] = s / row_j[bw];
+        }
+        let s = row_i[bw] - dot(&row_i[..bw], &row_i[..bw]);
+        if !(s > 0.0 && s.is_finite()) {
+            return false;
+        }
+        row_i[bw] = s.sqrt();
+    }
+    true
+}
+
+/// Forward substitution by rows (dot products), back substitution by columns of Lᵀ = rows of
+/// L (axpy), both over contiguous slices.
+#[inline(always)]
+fn solve_rows(data: &[f64], n: usize, bw: usize, b: &mut [f64]) {
+    let w = bw + 1;
+    let data = &data[..n * w];
+    let b = &mut b[..n];
+    for i in 0..n {
+        let row = &data[i * w..(i + 1) * w];
+        let k0 = i.saturating_sub(bw);
+        let o0 = k0 + bw - i;
+        let s = b[i] - dot(&row[o0..bw], &b[k0..i]);
+        b[i] = s / row[bw];
+    }
+    for i in (0..n).rev() {
+        let row = &data[i * w..(i + 1) * w];
+        let xi = b[i] / row[bw];
+        b[i] = xi;
+        let k0 = i.saturating_sub(bw);
+        let o0 = k0 + bw - i;
+        for (bk, l) in b[k0..i].iter_mut().zip(&row[o0..bw]) {
+            *bk -= l * xi;
         }
     }
 }
@@ -123,16 +217,13 @@ impl BandMatrix {
 mod tests {
     use super::*;
 
-    #[test]
-    fn solves_a_banded_spd_system() {
-        let n = 40;
-        let bw = 3;
+    fn check(n: usize, bw: usize) {
         let mut m = BandMatrix::new(n, bw);
         for i in 0..n {
             m.add(i, i, 10.0 + i as f64 * 0.1);
             for k in 1..=bw {
                 if i >= k {
-                    m.add(i, i - k, 1.0 / (k as f64 + 1.0));
+                    m.add(i, i - k, 1.0 / (k as f64 + 1.0) + 0.01 * (i as f64).sin());
                 }
             }
         }
@@ -146,7 +237,46 @@ mod tests {
         assert!(m.cholesky());
         m.solve_in_place(&mut b);
         for i in 0..n {
-            assert!((b[i] - x[i]).abs() < 1e-12);
+            assert!((b[i] - x[i]).abs() < 1e-12, "n={n} bw={bw} i={i}");
         }
+    }
+
+    #[test]
+    fn solves_a_banded_spd_system() {
+        check(40, 3);
+        check(40, 8); // the rod's bandwidth (specialised path)
+        check(5, 8); // fewer rows than the bandwidth
+    }
+
+    #[test]
+    fn block_add_matches_entry_add() {
+        let m3 = nalgebra::Matrix3::from_fn(|r, c| (1 + r * 3 + c) as f64);
+        let sym = m3 + m3.transpose();
+        let (mut a, mut b) = (BandMatrix::new(12, 8), BandMatrix::new(12, 8));
+        a.add_block3(6, 0, &m3);
+        a.add_block3(3, 3, &sym);
+        for r in 0..3 {
+            for c in 0..3 {
+                b.add(6 + r, c, m3[(r, c)]);
+                if r >= c {
+                    b.add(3 + r, 3 + c, sym[(r, c)]);
+                }
+            }
+        }
+        for i in 0..12 {
+            for j in 0..12 {
+                assert_eq!(a.get(i, j), b.get(i, j));
+            }
+        }
+    }
+
+    #[test]
+    fn rejects_an_indefinite_matrix() {
+        let mut m = BandMatrix::new(3, 8);
+        m.add(0, 0, 1.0);
+        m.add(1, 1, 1.0);
+        m.add(2, 2, 1.0);
+        m.add(1, 0, 2.0);
+        assert!(!m.cholesky());
     }
 }
