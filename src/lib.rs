@@ -19,3 +19,4 @@ pub mod record;
 pub mod rl;
 pub mod scripted;
 pub mod sim;
+pub mod train;

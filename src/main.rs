@@ -77,6 +77,56 @@ enum Command {
         #[command(subcommand)]
         what: DemosCommand,
     },
+    /// Train a SAC agent (LSTM embedder) on the training targets with periodic held-out
+    /// evaluation; writes a run directory (configs, CSVs, checkpoints, best/final weights).
+    Train {
+        /// Reward: dense (R1) | irl (R2) | shaped (R3 = R1 + 0.001 R2). Default: the config's.
+        #[arg(long)]
+        reward: Option<mtnav::train::RewardKind>,
+        /// Observed devices: single | dual. Default: the config's.
+        #[arg(long)]
+        tracking: Option<mtnav::env::Tracking>,
+        /// Training config (TOML).
+        #[arg(long, default_value = "configs/train.toml")]
+        config: PathBuf,
+        /// Total exploration steps (overrides sac.total_steps; with --resume: the new total).
+        #[arg(long)]
+        steps: Option<u64>,
+        /// Seed (overrides sac.seed).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Rollout worker threads (0 = single-threaded, reproducible).
+        #[arg(long)]
+        workers: Option<usize>,
+        /// Run directory (default runs/REWARD-TRACKING-seedS).
+        #[arg(long)]
+        run_dir: Option<PathBuf>,
+        /// Continue the run in --run-dir from its last checkpoint.
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Re-evaluate a saved policy on the held-out targets (deterministic) and print the
+    /// paper's metrics: success rate, procedure time, path ratio, per-target outcomes.
+    Eval {
+        /// Policy weights (e.g. runs/NAME/best.safetensors).
+        #[arg(long)]
+        policy: PathBuf,
+        /// Episodes, cycling the 20 held-out targets (paper: 100).
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+        /// Environment config (TOML); tracking follows from the policy.
+        #[arg(long, default_value = DEFAULT_ENV)]
+        env: PathBuf,
+        /// Threads (0 = one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Plot the guidewire and catheter tip trajectories to the first held-out target.
+        #[arg(long, value_name = "FILE")]
+        plot: Option<PathBuf>,
+        /// Print the episodes and metrics as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Release-mode benchmarks (measured numbers; run with `cargo run --release`).
     Bench {
         #[command(subcommand)]
@@ -231,6 +281,40 @@ fn main() -> ExitCode {
             DemosCommand::Ls { dir } => cli::record::ls(&dir),
             DemosCommand::Plot { file, out, env } => cli::record::plot_demo(&file, &out, &env),
         },
+        Command::Train {
+            reward,
+            tracking,
+            config,
+            steps,
+            seed,
+            workers,
+            run_dir,
+            resume,
+        } => cli::train::train(&cli::train::TrainArgs {
+            config: &config,
+            reward,
+            tracking,
+            steps,
+            seed,
+            workers,
+            run_dir: run_dir.as_deref(),
+            resume,
+        }),
+        Command::Eval {
+            policy,
+            episodes,
+            env,
+            threads,
+            plot,
+            json,
+        } => cli::train::eval(&cli::train::EvalArgs {
+            policy: &policy,
+            episodes,
+            env: &env,
+            threads,
+            plot: plot.as_deref(),
+            json,
+        }),
         Command::Bench { what } => match what {
             BenchCommand::Lumen { config, json } => cli::anatomy::bench_lumen(&config, json),
             BenchCommand::Nn { json } => cli::bench_nn::run(json),

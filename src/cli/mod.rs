@@ -6,3 +6,4 @@ pub mod bench_nn;
 pub mod record;
 pub mod sim;
 pub mod sim_validate;
+pub mod train;

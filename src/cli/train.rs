@@ -1,0 +1,236 @@
+//! `mtnav train` and `mtnav eval`: wiring of `mtnav::train` with a progress bar.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use mtnav::env::{EnvConfig, MtEnv, ObsLayout, Tracking};
+use mtnav::plot::{self, Line, Markers, Scene, Shape, colours};
+use mtnav::rl::PolicyModel;
+use mtnav::train::{Event, RewardKind, TrainConfig, evaluate_heldout, train_run};
+
+/// Arguments of `mtnav train`.
+pub struct TrainArgs<'a> {
+    pub config: &'a Path,
+    pub reward: Option<RewardKind>,
+    pub tracking: Option<Tracking>,
+    pub steps: Option<u64>,
+    pub seed: Option<u64>,
+    pub workers: Option<usize>,
+    pub run_dir: Option<&'a Path>,
+    pub resume: bool,
+}
+
+pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
+    let (cfg, run_dir) = if a.resume {
+        let dir = a
+            .run_dir
+            .context("--resume needs --run-dir runs/NAME (the run to continue)")?
+            .to_path_buf();
+        let path = dir.join(mtnav::train::rundir::CONFIG_TOML);
+        let mut cfg = TrainConfig::load(&path)?;
+        for (flag, set) in [
+            ("--reward", a.reward.is_some()),
+            ("--tracking", a.tracking.is_some()),
+            ("--seed", a.seed.is_some()),
+        ] {
+            if set {
+                eprintln!("note: {flag} is ignored with --resume (the run's config.toml decides)");
+            }
+        }
+        if let Some(s) = a.steps {
+            cfg.sac.total_steps = s;
+        }
+        if let Some(w) = a.workers {
+            cfg.workers = w;
+        }
+        (cfg, dir)
+    } else {
+        let mut cfg = TrainConfig::load(a.config)?;
+        if let Some(r) = a.reward {
+            cfg.reward = r;
+        }
+        if let Some(t) = a.tracking {
+            cfg.tracking = t;
+        }
+        if let Some(s) = a.steps {
+            cfg.sac.total_steps = s;
+        }
+        if let Some(s) = a.seed {
+            cfg.sac.seed = s;
+        }
+        if let Some(w) = a.workers {
+            cfg.workers = w;
+        }
+        cfg.validate(a.config)?;
+        let dir = a.run_dir.map(Path::to_path_buf).unwrap_or_else(|| {
+            PathBuf::from(format!("runs/{}-{}-seed{}", cfg.reward, cfg.tracking, cfg.sac.seed))
+        });
+        (cfg, dir)
+    };
+    eprintln!(
+        "train: reward {}, {} tracking, {} exploration steps, {} worker(s), eval every {} steps over {} episodes -> {}",
+        cfg.reward,
+        cfg.tracking,
+        cfg.sac.total_steps,
+        cfg.workers,
+        cfg.sac.eval_every,
+        cfg.sac.eval_episodes,
+        run_dir.display()
+    );
+    let bar = ProgressBar::new(cfg.sac.total_steps);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps  {msg}  ETA {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let mut observer = |e: &Event| match e {
+        Event::Progress(p) => {
+            bar.set_position(p.step.min(p.total_steps));
+            let last = p
+                .last_success_rate_pct
+                .map_or("-".into(), |s| format!("{s:.0} %"));
+            bar.set_message(format!(
+                "{:.0} steps/s  ep {}  upd {}  last success {last}",
+                p.steps_per_s, p.episodes, p.updates
+            ));
+        }
+        Event::EvalStarted { step } => bar.set_message(format!("evaluating at step {step} ...")),
+        Event::Eval(r) => bar.println(format!(
+            "eval {} @ {} steps ({:.0} s wall): success rate {:.1} %, procedure time {}, path ratio {:.1} %{} [{:.0} s]",
+            r.eval,
+            r.step,
+            r.wall_s,
+            r.success_rate_pct,
+            r.procedure_time_s.map_or("-".into(), |p| format!("{p:.1} s")),
+            r.path_ratio_pct,
+            if r.best { "  (best)" } else { "" },
+            r.eval_wall_s
+        )),
+    };
+    let rep = train_run(&cfg, &run_dir, a.resume, &mut observer)?;
+    bar.finish_and_clear();
+    println!(
+        "trained {} exploration steps ({} this session{}, {:.1} steps/s excl. evaluation), {} episodes, {} updates",
+        rep.steps,
+        rep.session_steps,
+        rep.resumed_from
+            .map_or(String::new(), |s| format!(", resumed from {s}")),
+        rep.steps_per_s,
+        rep.episodes,
+        rep.updates
+    );
+    if let Some(b) = &rep.best {
+        println!(
+            "best evaluation @ {} exploration steps: success rate {:.1} %, procedure time {}, path ratio {:.1} %",
+            b.step,
+            b.success_rate_pct,
+            b.procedure_time_s.map_or("-".into(), |p| format!("{p:.1} s")),
+            b.path_ratio_pct
+        );
+    }
+    println!("run directory: {}", rep.run_dir.display());
+    Ok(())
+}
+
+/// Arguments of `mtnav eval`.
+pub struct EvalArgs<'a> {
+    pub policy: &'a Path,
+    pub episodes: usize,
+    pub env: &'a Path,
+    pub threads: usize,
+    pub plot: Option<&'a Path>,
+    pub json: bool,
+}
+
+/// Re-evaluates a saved policy on the held-out targets and prints the paper's metrics; the
+/// tracking mode follows from the policy's observation width. `--plot`: the guidewire and
+/// catheter tip trajectories of the episode(s) to the first held-out target.
+pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
+    let policy = PolicyModel::load(a.policy)
+        .with_context(|| format!("loading the policy {}", a.policy.display()))?;
+    let mut cfg = EnvConfig::load(a.env)?;
+    let tracking = [Tracking::Single, Tracking::Dual]
+        .into_iter()
+        .find(|t| ObsLayout::new(*t, cfg.tracking_points).dim() == policy.arch.obs_dim)
+        .with_context(|| {
+            format!(
+                "{}: observation width {} fits neither single nor dual tracking of {}",
+                a.policy.display(),
+                policy.arch.obs_dim,
+                a.env.display()
+            )
+        })?;
+    cfg.tracking = tracking;
+    let env = MtEnv::from_config(cfg)?;
+    let s = evaluate_heldout(&policy, &env, a.episodes, a.threads, a.plot.is_some())?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        println!(
+            "{}: {} episodes on the {} held-out targets, {tracking} tracking, deterministic policy ({:.0} s)",
+            a.policy.display(),
+            s.episodes.len(),
+            mtnav::train::eval_targets(&env).len(),
+            s.wall_s
+        );
+        println!("  success rate    {:.1} %", s.success_rate_pct);
+        println!(
+            "  procedure time  {}",
+            s.procedure_time_s
+                .map_or("- (no success)".into(), |p| format!("{p:.1} s (mean over successes)"))
+        );
+        println!("  path ratio      {:.1} % (mean over all episodes)", s.path_ratio_pct);
+        println!("  per target (successes / episodes, mean path ratio):");
+        for t in mtnav::train::eval_targets(&env) {
+            let eps: Vec<_> = s.episodes.iter().filter(|e| e.target == t).collect();
+            if eps.is_empty() {
+                continue;
+            }
+            let ok = eps.iter().filter(|e| e.success).count();
+            let pr = eps.iter().map(|e| e.path_ratio).sum::<f64>() / eps.len() as f64;
+            println!("    {t:<12} {ok}/{}  {:.1} %", eps.len(), 100.0 * pr);
+        }
+    }
+    if let Some(path) = a.plot {
+        let anatomy = env.anatomy().clone();
+        let first = &s.episodes[0].target;
+        let mut scene = Scene::anatomy(&anatomy);
+        scene.title = format!("{}: tip trajectories to {first}", a.policy.display());
+        for e in s.episodes.iter().filter(|e| &e.target == first) {
+            for (d, c, name, width) in [
+                (1usize, colours::CATHETER, "catheter tip", 3),
+                (0usize, colours::GUIDEWIRE, "guidewire tip", 2),
+            ] {
+                scene.lines.push(Line {
+                    points: e
+                        .trajectory
+                        .iter()
+                        .map(|tips| anatomy.fluoro.project(&mtnav::anatomy::Vec3::from(tips[d])))
+                        .collect(),
+                    colour: c,
+                    width_px: width,
+                    label: (e.index == s.episodes[0].index).then(|| name.to_string()),
+                });
+            }
+        }
+        if let Ok((_, t)) = first.resolve(&anatomy) {
+            scene.markers.push(Markers {
+                points: vec![anatomy.fluoro.project(&t.point)],
+                colour: colours::TEST,
+                size_px: 6,
+                shape: Shape::Cross,
+                label: Some("target".into()),
+            });
+        }
+        plot::save(&scene, path, 1100)
+            .with_context(|| format!("writing the plot {}", path.display()))?;
+        if !a.json {
+            println!("wrote {}", path.display());
+        }
+    }
+    Ok(())
+}

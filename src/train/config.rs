@@ -1,0 +1,172 @@
+//! The training config (`configs/train.toml`): which environment, reward and tracking mode,
+//! the parallelism, the checkpoint cadence and every SAC hyperparameter (`[sac]`, the
+//! [`SacConfig`] of `mtnav::rl`). Unknown keys are rejected; errors name the file and field.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::TrainError;
+use crate::env::Tracking;
+use crate::rl::SacConfig;
+
+/// The reward the agent is trained on (paper Eqs. R1–R3).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RewardKind {
+    /// R1, the dense reward of Karstensen et al. 2023.
+    #[default]
+    Dense,
+    /// R2, the MaxEnt-IRL reward (per-branch networks fitted to the demonstrations).
+    Irl,
+    /// R3 = R1 + 0.001 · R2.
+    Shaped,
+}
+
+impl std::str::FromStr for RewardKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "dense" => Ok(RewardKind::Dense),
+            "irl" => Ok(RewardKind::Irl),
+            "shaped" => Ok(RewardKind::Shaped),
+            other => Err(format!(
+                "unknown reward `{other}` (expected `dense`, `irl` or `shaped`)"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for RewardKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            RewardKind::Dense => "dense",
+            RewardKind::Irl => "irl",
+            RewardKind::Shaped => "shaped",
+        })
+    }
+}
+
+/// Top level of `configs/train.toml`. Paths are relative to the TOML's directory;
+/// [`TrainConfig::load`] resolves them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Environment config (anatomy, devices, simulator, timeout).
+    #[serde(default = "default_env")]
+    pub env: PathBuf,
+    /// Directory with the IRL reward networks (`mtnav irl fit` output).
+    #[serde(default = "default_models")]
+    pub irl_models: PathBuf,
+    #[serde(default)]
+    pub reward: RewardKind,
+    /// Observed devices (overrides the env config's `tracking`).
+    #[serde(default = "default_tracking")]
+    pub tracking: Tracking,
+    /// Rollout worker threads stepping their own environment copy while the learner thread
+    /// updates; 0 = one thread that alternates acting and updating (bit-reproducible).
+    #[serde(default = "default_workers")]
+    pub workers: usize,
+    /// Threads running evaluation episodes in parallel (0 = one per core).
+    #[serde(default)]
+    pub eval_threads: usize,
+    /// Exploration steps between checkpoints (a checkpoint is also written after every
+    /// evaluation and at the end).
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every: u64,
+    /// Write the evaluation episodes' tip trajectories (`trajectories/eval-STEP.csv`).
+    #[serde(default = "default_true")]
+    pub trajectories: bool,
+    /// SAC hyperparameters, incl. `seed`, `total_steps`, `eval_every`, `eval_episodes`.
+    #[serde(default)]
+    pub sac: SacConfig,
+}
+
+fn default_env() -> PathBuf {
+    "env.toml".into()
+}
+fn default_models() -> PathBuf {
+    "../models".into()
+}
+fn default_tracking() -> Tracking {
+    Tracking::Dual
+}
+fn default_workers() -> usize {
+    1
+}
+fn default_checkpoint_every() -> u64 {
+    10_000
+}
+fn default_true() -> bool {
+    true
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            env: default_env(),
+            irl_models: default_models(),
+            reward: RewardKind::Dense,
+            tracking: default_tracking(),
+            workers: default_workers(),
+            eval_threads: 0,
+            checkpoint_every: default_checkpoint_every(),
+            trajectories: true,
+            sac: SacConfig::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Reads a train TOML and resolves `env` and `irl_models` against its directory.
+    pub fn load(path: &Path) -> Result<Self, TrainError> {
+        let text = std::fs::read_to_string(path).map_err(super::error::io(path, "cannot read"))?;
+        let mut cfg = Self::parse(path, &text)?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        for p in [&mut cfg.env, &mut cfg.irl_models] {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        Ok(cfg)
+    }
+
+    /// Parses TOML text (paths left as written); `path` names the source in errors.
+    pub fn parse(path: &Path, text: &str) -> Result<Self, TrainError> {
+        let cfg: TrainConfig = toml::from_str(text).map_err(|e| TrainError::Config {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        })?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    /// Checks the values; errors name the field.
+    pub fn validate(&self, path: &Path) -> Result<(), TrainError> {
+        self.sac.validate(path)?;
+        let bad = |field: &str, why: &str| {
+            Err(TrainError::Config {
+                path: path.to_path_buf(),
+                msg: format!("field `{field}`: {why}"),
+            })
+        };
+        if self.checkpoint_every == 0 {
+            return bad("checkpoint_every", "must be > 0");
+        }
+        if self.sac.eval_every == 0 {
+            return bad("sac.eval_every", "must be > 0");
+        }
+        if self.sac.eval_episodes == 0 {
+            return bad("sac.eval_episodes", "must be > 0");
+        }
+        if self.workers > 64 {
+            return bad("workers", "must be <= 64");
+        }
+        Ok(())
+    }
+
+    /// The TOML text of this config (the run directory's `config.toml`).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_else(|e| format!("# cannot serialise the config: {e}\n"))
+    }
+}

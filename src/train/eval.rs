@@ -1,0 +1,187 @@
+//! Deterministic evaluation on the held-out targets (paper: every 2.5e5 exploration steps,
+//! 100 episodes over the 20 targets unused in training, `μ` as the action).
+//!
+//! Episode `i` navigates to held-out target `i mod 20` (the test targets in anatomy order:
+//! LICA 0–9, then RICA 0–9) and is reset with seed `EVAL_SEED + i`. The policy is
+//! deterministic, so the result does not depend on how episodes are split over threads.
+
+use serde::Serialize;
+
+use super::TrainError;
+use crate::anatomy::Split;
+use crate::env::{ACT_DIM, MtEnv, TargetRef, list_targets};
+use crate::rl::Act;
+
+/// Reset seed of evaluation episode 0.
+pub const EVAL_SEED: u64 = 1_000_000;
+
+/// One evaluation episode's outcome.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalEpisode {
+    pub index: usize,
+    pub target: TargetRef,
+    pub success: bool,
+    pub steps: usize,
+    /// `steps / control_hz` (s).
+    pub procedure_time_s: f64,
+    /// `1 − remaining / initial` path length (fraction).
+    pub path_ratio: f64,
+    /// Undiscounted return under the training reward.
+    pub ret: f64,
+    pub max_contact_force_n: f64,
+    pub sim_error: bool,
+    /// Guidewire and catheter tip after reset and after every step (mm, simulation frame).
+    #[serde(skip)]
+    pub trajectory: Vec<[[f64; 3]; 2]>,
+}
+
+/// The paper's metrics over one evaluation.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalSummary {
+    pub episodes: Vec<EvalEpisode>,
+    /// Success rate (%).
+    pub success_rate_pct: f64,
+    /// Procedure time (s), mean over successful episodes (`None` without a success).
+    pub procedure_time_s: Option<f64>,
+    /// Path ratio (%), mean over all episodes.
+    pub path_ratio_pct: f64,
+    pub mean_return: f64,
+    /// Wall-clock seconds the evaluation took.
+    pub wall_s: f64,
+}
+
+impl EvalSummary {
+    /// `true` if `self` is a better model than `other` by the paper's criterion: higher
+    /// success rate; ties broken by the lower procedure time.
+    pub fn better_than(&self, success_rate_pct: f64, procedure_time_s: Option<f64>) -> bool {
+        if self.success_rate_pct != success_rate_pct {
+            return self.success_rate_pct > success_rate_pct;
+        }
+        let pt = |p: Option<f64>| p.unwrap_or(f64::INFINITY);
+        pt(self.procedure_time_s) < pt(procedure_time_s)
+    }
+}
+
+/// The 20 held-out targets in evaluation order.
+pub fn eval_targets(env: &MtEnv) -> Vec<TargetRef> {
+    list_targets(env.anatomy(), Split::Test)
+}
+
+/// Runs `episodes` deterministic episodes on the held-out targets on `threads` threads (each
+/// with its own clone of `env`; 0 = one per core) and returns the paper's metrics.
+pub fn evaluate_heldout<A: Act + Sync + ?Sized>(
+    policy: &A,
+    env: &MtEnv,
+    episodes: usize,
+    threads: usize,
+    record_trajectories: bool,
+) -> Result<EvalSummary, TrainError> {
+    let t0 = std::time::Instant::now();
+    let targets = eval_targets(env);
+    if targets.is_empty() {
+        return Err(TrainError::Env(crate::env::EnvError::AnatomyContent {
+            anatomy: env.anatomy().id.clone(),
+            cause: "no held-out (test) targets to evaluate on".into(),
+        }));
+    }
+    let threads = if threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        threads
+    }
+    .clamp(1, episodes.max(1));
+    let results: Vec<Result<Vec<EvalEpisode>, TrainError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|k| {
+                let mut env = env.clone();
+                let targets = &targets;
+                s.spawn(move || {
+                    (k..episodes)
+                        .step_by(threads)
+                        .map(|i| {
+                            run_eval_episode(policy, &mut env, &targets[i % targets.len()], i, record_trajectories)
+                        })
+                        .collect::<Result<Vec<_>, _>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("evaluation thread panicked"))
+            .collect()
+    });
+    let mut eps = Vec::with_capacity(episodes);
+    for r in results {
+        eps.extend(r?);
+    }
+    eps.sort_by_key(|e| e.index);
+    Ok(summarise(eps, t0.elapsed().as_secs_f64()))
+}
+
+/// The paper's metrics of a set of episodes.
+pub fn summarise(episodes: Vec<EvalEpisode>, wall_s: f64) -> EvalSummary {
+    let n = episodes.len().max(1) as f64;
+    let succ: Vec<&EvalEpisode> = episodes.iter().filter(|e| e.success).collect();
+    EvalSummary {
+        success_rate_pct: 100.0 * succ.len() as f64 / n,
+        procedure_time_s: (!succ.is_empty())
+            .then(|| succ.iter().map(|e| e.procedure_time_s).sum::<f64>() / succ.len() as f64),
+        path_ratio_pct: 100.0 * episodes.iter().map(|e| e.path_ratio).sum::<f64>() / n,
+        mean_return: episodes.iter().map(|e| e.ret).sum::<f64>() / n,
+        wall_s,
+        episodes,
+    }
+}
+
+fn run_eval_episode<A: Act + ?Sized>(
+    policy: &A,
+    env: &mut MtEnv,
+    target: &TargetRef,
+    index: usize,
+    record: bool,
+) -> Result<EvalEpisode, TrainError> {
+    use rand::SeedableRng;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0); // unused: deterministic acting
+    let obs0 = env.reset_to(target, EVAL_SEED + index as u64)?;
+    let mut obs: Vec<f32> = obs0.iter().map(|&x| x as f32).collect();
+    let mut state = policy.initial_state();
+    let mut trajectory = Vec::new();
+    let tips = |env: &MtEnv| [env.info().guidewire_tip, env.info().catheter_tip];
+    if record {
+        trajectory.push(tips(env));
+    }
+    let mut ret = 0.0;
+    loop {
+        let a = policy.act(&obs, &mut state, true, &mut rng);
+        let mut act = [0.0f64; ACT_DIM];
+        for (x, y) in act.iter_mut().zip(&a) {
+            *x = f64::from(*y);
+        }
+        // A non-finite action (diverged policy) ends the episode as a failure.
+        let tr = match env.step_checked(&act) {
+            Ok(t) => t,
+            Err(_) => break,
+        };
+        ret += tr.reward;
+        if record {
+            trajectory.push(tips(env));
+        }
+        obs = tr.obs.iter().map(|&x| x as f32).collect();
+        if tr.terminated || tr.truncated {
+            break;
+        }
+    }
+    let info = env.info();
+    Ok(EvalEpisode {
+        index,
+        target: target.clone(),
+        success: info.success,
+        steps: info.steps,
+        procedure_time_s: info.procedure_time_s,
+        path_ratio: info.path_ratio,
+        ret,
+        max_contact_force_n: info.max_contact_force_n,
+        sim_error: info.sim_error.is_some() || !env.is_done(),
+        trajectory,
+    })
+}

@@ -1,0 +1,23 @@
+//! Training and evaluation on the MT task (issue 7): SAC (LSTM embedder trained through Q1)
+//! on the navigation environment with the dense (R1), IRL (R2) or shaped (R3) reward, single
+//! or dual tracking; periodic deterministic evaluation on the 20 held-out targets with the
+//! paper's metrics; run directories with CSV logs, atomic checkpoints, best / final policy
+//! weights and evaluation trajectories; resume after a kill.
+//!
+//! Read in this order: [`config`] (`configs/train.toml`), [`reward`] (the one place that
+//! builds the reward), [`eval`] (held-out evaluation), [`rundir`] (files of a run),
+//! [`trainer`] (the loop, the workers, resume — its module docs say what is kept).
+
+pub mod config;
+mod error;
+pub mod eval;
+pub mod reward;
+pub mod rundir;
+pub mod trainer;
+
+pub use config::{RewardKind, TrainConfig};
+pub use error::TrainError;
+pub use eval::{EvalEpisode, EvalSummary, evaluate_heldout, eval_targets};
+pub use reward::{SHAPING_ALPHA, load_irl, make_reward, make_reward_with};
+pub use rundir::{BestEval, CheckpointState};
+pub use trainer::{Event, EvalRecord, ProgressInfo, TrainReport, policy_snapshot, train_run};

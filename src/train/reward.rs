@@ -1,0 +1,63 @@
+//! The one place that turns `--reward dense|irl|shaped` into the environment's reward.
+//!
+//! R1 is [`DenseReward`]. R2 / R3 come from `mtnav::irl` (`IrlReward::load(models_dir)`,
+//! `ShapedReward` = R1 + 0.001 · R2); until that module is in main, [`load_irl`] returns
+//! [`TrainError::IrlUnavailable`] ("IRL models not available: run `mtnav irl fit demos/`").
+//! When it lands, only [`load_irl`] (and the `Shaped` arm, if `ShapedReward` is used) change.
+
+use std::path::Path;
+
+use super::{RewardKind, TrainError};
+use crate::env::{DenseReward, Reward, RewardContext};
+
+/// Paper Eq. R3's scaling factor α ("a scaling factor of 0.001 was used").
+pub const SHAPING_ALPHA: f64 = 0.001;
+
+/// The reward of `kind`, with the IRL networks (if needed) from `models_dir`.
+pub fn make_reward(kind: RewardKind, models_dir: &Path) -> Result<Box<dyn Reward + Send>, TrainError> {
+    make_reward_with(kind, || load_irl(models_dir))
+}
+
+/// Like [`make_reward`] with an explicit source of R2 (tests pass a stub).
+pub fn make_reward_with(
+    kind: RewardKind,
+    load_irl: impl FnOnce() -> Result<Box<dyn Reward + Send>, TrainError>,
+) -> Result<Box<dyn Reward + Send>, TrainError> {
+    Ok(match kind {
+        RewardKind::Dense => Box::new(DenseReward::default()),
+        RewardKind::Irl => load_irl()?,
+        RewardKind::Shaped => Box::new(Shaped {
+            dense: DenseReward::default(),
+            irl: load_irl()?,
+            alpha: SHAPING_ALPHA,
+        }),
+    })
+}
+
+/// R2 from `models_dir`. `mtnav::irl` is not in main yet: this is the line to replace by
+/// `Ok(Box::new(crate::irl::IrlReward::load(models_dir)?))`.
+pub fn load_irl(models_dir: &Path) -> Result<Box<dyn Reward + Send>, TrainError> {
+    Err(TrainError::IrlUnavailable {
+        models_dir: models_dir.to_path_buf(),
+        cause: "this build has no IRL reward (mtnav::irl) yet".into(),
+    })
+}
+
+/// R3 = R1 + α · R2 over any R2. Interim: to be replaced by `mtnav::irl::ShapedReward` when
+/// the IRL module lands (same formula).
+#[derive(Clone)]
+struct Shaped {
+    dense: DenseReward,
+    irl: Box<dyn Reward + Send>,
+    alpha: f64,
+}
+
+impl Reward for Shaped {
+    fn reset(&mut self, ctx: &RewardContext) {
+        self.dense.reset(ctx);
+        self.irl.reset(ctx);
+    }
+    fn reward(&mut self, ctx: &RewardContext) -> f64 {
+        self.dense.reward(ctx) + self.alpha * self.irl.reward(ctx)
+    }
+}

@@ -1,0 +1,261 @@
+//! The run directory: resolved config, CSV logs, atomic checkpoints, policy weights and
+//! evaluation trajectories.
+//!
+//! ```text
+//! runs/NAME/
+//!   config.toml            the resolved training config (absolute paths; --resume reads it)
+//!   env.toml               the resolved environment config (tracking as trained)
+//!   train.csv              one row per training episode
+//!   eval.csv               one row per evaluation
+//!   eval_targets.csv       one row per evaluation episode (per-target outcomes)
+//!   checkpoint.json        the last checkpoint: counters, best evaluation, weights file
+//!   checkpoints/ckpt-STEP.safetensors (+ .json)   all networks + log α
+//!   best.safetensors (+ .json)    policy (embedder + head) of the best evaluation
+//!   best.json              that evaluation's metrics
+//!   final.safetensors (+ .json)   policy at the end of the run
+//!   trajectories/eval-STEP.csv    tip trajectories of every evaluation episode
+//! ```
+//!
+//! Every file but the CSVs (appended row by row, flushed before each checkpoint) is written
+//! to a temporary name and renamed.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::error::io;
+use super::eval::EvalSummary;
+use super::TrainError;
+use crate::anatomy::Anatomy;
+
+pub const TRAIN_CSV: &str = "train.csv";
+pub const EVAL_CSV: &str = "eval.csv";
+pub const EVAL_TARGETS_CSV: &str = "eval_targets.csv";
+pub const CHECKPOINT_JSON: &str = "checkpoint.json";
+pub const CONFIG_TOML: &str = "config.toml";
+
+pub const TRAIN_HEADER: &str = "step,episode,worker,target,return,length,success,path_ratio_pct,updates,q1_loss,q2_loss,policy_loss,alpha_loss,alpha,entropy,q_mean,steps_per_s,wall_s";
+pub const EVAL_HEADER: &str = "eval,step,wall_s,updates,episodes,success_rate_pct,procedure_time_s,path_ratio_pct,mean_return,eval_wall_s,best";
+pub const EVAL_TARGETS_HEADER: &str = "step,episode,target,success,steps,procedure_time_s,path_ratio_pct,return,max_contact_force_n,sim_error";
+pub const TRAJECTORY_HEADER: &str = "episode,target,success,t_s,gw_x,gw_y,gw_z,cath_x,cath_y,cath_z,gw_xp,gw_zp,cath_xp,cath_zp";
+
+/// The best evaluation so far (the paper compares models at their best evaluation).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BestEval {
+    pub step: u64,
+    pub success_rate_pct: f64,
+    pub procedure_time_s: Option<f64>,
+    pub path_ratio_pct: f64,
+    pub wall_s: f64,
+}
+
+/// `checkpoint.json`: what `--resume` restores besides the networks.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointState {
+    /// `"mtnav-train-checkpoint-v1"`.
+    pub format: String,
+    /// Exploration steps so far.
+    pub step: u64,
+    pub episodes: u64,
+    /// Gradient updates so far (all sessions).
+    pub updates: u64,
+    pub evals: u64,
+    /// Wall-clock seconds of training so far (all sessions).
+    pub wall_s: f64,
+    /// Step of the next evaluation / checkpoint.
+    pub next_eval: u64,
+    pub next_checkpoint: u64,
+    pub best: Option<BestEval>,
+    /// Success rate of the last evaluation (%).
+    pub last_success_rate_pct: Option<f64>,
+    /// Step of the last evaluation.
+    pub last_eval_step: Option<u64>,
+    /// Network weights, relative to the run directory.
+    pub weights: String,
+    /// Training sessions so far (1 for a run never resumed).
+    pub sessions: u64,
+}
+
+pub const CHECKPOINT_FORMAT: &str = "mtnav-train-checkpoint-v1";
+
+/// Reads `run_dir/checkpoint.json`.
+pub fn read_checkpoint(run_dir: &Path) -> Result<CheckpointState, TrainError> {
+    let p = run_dir.join(CHECKPOINT_JSON);
+    let text = std::fs::read_to_string(&p).map_err(io(&p, "cannot read the checkpoint (nothing to resume?)"))?;
+    let st: CheckpointState = serde_json::from_str(&text).map_err(|e| TrainError::RunDir {
+        path: run_dir.to_path_buf(),
+        msg: format!("{CHECKPOINT_JSON}: {e}"),
+    })?;
+    if st.format != CHECKPOINT_FORMAT {
+        return Err(TrainError::RunDir {
+            path: run_dir.to_path_buf(),
+            msg: format!("{CHECKPOINT_JSON}: format `{}` (expected `{CHECKPOINT_FORMAT}`)", st.format),
+        });
+    }
+    Ok(st)
+}
+
+/// Writes `bytes` atomically.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
+    crate::atomic::write(path, bytes).map_err(io(path, "cannot write"))
+}
+
+/// The appending CSV logs of a run.
+pub struct Logs {
+    pub train: BufWriter<File>,
+    pub eval: BufWriter<File>,
+    pub eval_targets: BufWriter<File>,
+}
+
+fn open_append(path: &Path, header: &str) -> Result<BufWriter<File>, TrainError> {
+    let fresh = !path.exists() || std::fs::metadata(path).map(|m| m.len() == 0).unwrap_or(true);
+    let f = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io(path, "cannot open"))?;
+    let mut w = BufWriter::new(f);
+    if fresh {
+        writeln!(w, "{header}").map_err(io(path, "cannot write"))?;
+    }
+    Ok(w)
+}
+
+impl Logs {
+    /// Opens (creating with headers) the three CSVs of `run_dir` for appending.
+    pub fn open(run_dir: &Path) -> Result<Logs, TrainError> {
+        Ok(Logs {
+            train: open_append(&run_dir.join(TRAIN_CSV), TRAIN_HEADER)?,
+            eval: open_append(&run_dir.join(EVAL_CSV), EVAL_HEADER)?,
+            eval_targets: open_append(&run_dir.join(EVAL_TARGETS_CSV), EVAL_TARGETS_HEADER)?,
+        })
+    }
+
+    pub fn flush(&mut self, run_dir: &Path) -> Result<(), TrainError> {
+        for (w, name) in [
+            (&mut self.train, TRAIN_CSV),
+            (&mut self.eval, EVAL_CSV),
+            (&mut self.eval_targets, EVAL_TARGETS_CSV),
+        ] {
+            w.flush().map_err(io(&run_dir.join(name), "cannot write"))?;
+        }
+        Ok(())
+    }
+}
+
+/// After a kill: drops the CSV rows logged after the checkpoint's step (their first column is
+/// the step), so the resumed run appends without duplicates; deletes later trajectory files.
+pub fn truncate_after(run_dir: &Path, step: u64) -> Result<(), TrainError> {
+    for name in [TRAIN_CSV, EVAL_CSV, EVAL_TARGETS_CSV] {
+        let p = run_dir.join(name);
+        let Ok(text) = std::fs::read_to_string(&p) else {
+            continue;
+        };
+        let mut out = String::with_capacity(text.len());
+        for (i, line) in text.lines().enumerate() {
+            let col = if name == EVAL_CSV { 1 } else { 0 };
+            let keep = i == 0
+                || line
+                    .split(',')
+                    .nth(col)
+                    .and_then(|s| s.parse::<u64>().ok())
+                    .is_some_and(|s| s <= step);
+            if keep {
+                out.push_str(line);
+                out.push('\n');
+            }
+        }
+        write_atomic(&p, out.as_bytes())?;
+    }
+    if let Ok(rd) = std::fs::read_dir(run_dir.join("trajectories")) {
+        for e in rd.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let s = name
+                .strip_prefix("eval-")
+                .and_then(|n| n.strip_suffix(".csv"))
+                .and_then(|n| n.parse::<u64>().ok());
+            if s.is_some_and(|s| s > step) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Appends one evaluation to `eval.csv` and `eval_targets.csv`.
+#[allow(clippy::too_many_arguments)]
+pub fn log_eval(
+    logs: &mut Logs,
+    run_dir: &Path,
+    eval: u64,
+    step: u64,
+    wall_s: f64,
+    updates: u64,
+    s: &EvalSummary,
+    best: bool,
+) -> Result<(), TrainError> {
+    let pt = s.procedure_time_s.map_or(String::new(), |p| format!("{p:.3}"));
+    writeln!(
+        logs.eval,
+        "{eval},{step},{wall_s:.1},{updates},{},{:.2},{pt},{:.2},{:.4},{:.1},{}",
+        s.episodes.len(),
+        s.success_rate_pct,
+        s.path_ratio_pct,
+        s.mean_return,
+        s.wall_s,
+        u8::from(best)
+    )
+    .map_err(io(&run_dir.join(EVAL_CSV), "cannot write"))?;
+    for e in &s.episodes {
+        writeln!(
+            logs.eval_targets,
+            "{step},{},{},{},{},{:.3},{:.2},{:.4},{:.4},{}",
+            e.index,
+            e.target,
+            u8::from(e.success),
+            e.steps,
+            e.procedure_time_s,
+            100.0 * e.path_ratio,
+            e.ret,
+            e.max_contact_force_n,
+            u8::from(e.sim_error)
+        )
+        .map_err(io(&run_dir.join(EVAL_TARGETS_CSV), "cannot write"))?;
+    }
+    Ok(())
+}
+
+/// Writes the tip trajectories of an evaluation as CSV (atomic): one row per episode and
+/// time (reset = 0 s), tips in mm (simulation frame) and in image coordinates (x', z').
+pub fn write_trajectories(path: &Path, s: &EvalSummary, anatomy: &Anatomy, control_hz: f64) -> Result<(), TrainError> {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    out.push_str(TRAJECTORY_HEADER);
+    out.push('\n');
+    for e in &s.episodes {
+        for (k, [gw, cath]) in e.trajectory.iter().enumerate() {
+            let g2 = anatomy.fluoro.project(&crate::anatomy::Vec3::from(*gw));
+            let c2 = anatomy.fluoro.project(&crate::anatomy::Vec3::from(*cath));
+            let _ = writeln!(
+                out,
+                "{},{},{},{:.4},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
+                e.index,
+                e.target,
+                u8::from(e.success),
+                k as f64 / control_hz,
+                gw[0], gw[1], gw[2], cath[0], cath[1], cath[2], g2[0], g2[1], c2[0], c2[1]
+            );
+        }
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(io(dir, "cannot create directory"))?;
+    }
+    write_atomic(path, out.as_bytes())
+}
+
+/// `runs/NAME/trajectories/eval-STEP.csv`.
+pub fn trajectory_path(run_dir: &Path, step: u64) -> PathBuf {
+    run_dir.join("trajectories").join(format!("eval-{step:09}.csv"))
+}

@@ -1,0 +1,711 @@
+//! The training run: SAC on the MT environment with held-out evaluation, checkpoints and
+//! resume.
+//!
+//! **Parallelism.** `workers = W ≥ 1`: W rollout threads each step their own clone of the
+//! environment with a snapshot of the policy (embedder + head, refreshed at every episode
+//! start) and send whole episodes to the learner (this thread), which stores them in the
+//! replay and performs `update_to_data` gradient updates per stored exploration step. The
+//! channel holds one finished episode per worker, so when the learner falls behind the
+//! workers block (the update-to-data ratio is exact; a worker's policy is at most about two
+//! episodes old). During an evaluation the workers pause and the episodes run on
+//! `eval_threads` threads. Threaded runs are not bit-reproducible (thread timing decides the
+//! episode order). `workers = 0`: one thread alternates acting (with the live networks) and
+//! updating, step by step, like `rl::train` — reproducible bit for bit.
+//!
+//! **Counting.** Exploration steps are counted when an episode is stored; evaluation,
+//! checkpoint and the end of the run are checked at episode boundaries (a run may overshoot
+//! `total_steps` by less than one episode; in-progress worker episodes at the end are
+//! dropped).
+//!
+//! **Resume** (`--resume` after a kill -9): restored from `checkpoint.json` + the weights it
+//! names: every network (online and target critics, embedder, target embedder, policy) and
+//! log α; step, episode, update and evaluation counters; wall time; the best evaluation and the
+//! next evaluation / checkpoint steps. Not kept: Adam moments (restart from zero), **the
+//! replay buffer (dropped)** — after a resume the learner waits until `heatup_steps` new
+//! transitions, collected by the restored policy (not random actions), are stored before it
+//! updates again — and the RNG streams, which are re-seeded from (`seed`, step) so a resumed
+//! run is reproducible from its checkpoint but differs from an uninterrupted one. CSV rows
+//! logged after the checkpoint are removed before appending.
+
+use std::collections::VecDeque;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+use super::error::io;
+use super::eval::{EvalSummary, evaluate_heldout};
+use super::rundir::{self, BestEval, CheckpointState, Logs};
+use super::{TrainConfig, TrainError, make_reward};
+use crate::anatomy::Split;
+use crate::env::{EnvConfig, MtEnv, TargetRef};
+use crate::rl::{Env, EpisodeReplay, Losses, PolicyArch, PolicyModel, Sac, SeqBatch};
+
+/// What the caller (progress bar) is told.
+#[derive(Clone, Debug)]
+pub enum Event {
+    /// After every stored episode.
+    Progress(ProgressInfo),
+    /// An evaluation starts at `step`.
+    EvalStarted { step: u64 },
+    /// An evaluation finished.
+    Eval(EvalRecord),
+}
+
+#[derive(Clone, Debug)]
+pub struct ProgressInfo {
+    pub step: u64,
+    pub total_steps: u64,
+    pub episodes: u64,
+    pub updates: u64,
+    /// Exploration steps per wall second over the last ~20 episodes.
+    pub steps_per_s: f64,
+    pub last_success_rate_pct: Option<f64>,
+    pub best_success_rate_pct: Option<f64>,
+}
+
+#[derive(Clone, Debug)]
+pub struct EvalRecord {
+    pub eval: u64,
+    pub step: u64,
+    pub wall_s: f64,
+    pub success_rate_pct: f64,
+    pub procedure_time_s: Option<f64>,
+    pub path_ratio_pct: f64,
+    pub eval_wall_s: f64,
+    pub best: bool,
+}
+
+/// Totals of a training session.
+#[derive(Clone, Debug)]
+pub struct TrainReport {
+    pub run_dir: PathBuf,
+    /// Exploration steps of the run (all sessions).
+    pub steps: u64,
+    /// Exploration steps of this session and their rate (training only, evaluations excluded).
+    pub session_steps: u64,
+    pub session_train_s: f64,
+    pub steps_per_s: f64,
+    pub episodes: u64,
+    pub updates: u64,
+    pub best: Option<BestEval>,
+    pub resumed_from: Option<u64>,
+}
+
+/// Starts or resumes a run. `cfg` must be resolved (see [`TrainConfig::load`]); on resume the
+/// caller passes the run's own `config.toml` (possibly with a new `total_steps` / `workers`).
+pub fn train_run(
+    cfg: &TrainConfig,
+    run_dir: &Path,
+    resume: bool,
+    observer: &mut dyn FnMut(&Event),
+) -> Result<TrainReport, TrainError> {
+    let rd_err = |msg: String| TrainError::RunDir {
+        path: run_dir.to_path_buf(),
+        msg,
+    };
+    let ckpt_path = run_dir.join(rundir::CHECKPOINT_JSON);
+    let state = if resume {
+        Some(rundir::read_checkpoint(run_dir)?)
+    } else {
+        if ckpt_path.exists() || run_dir.join(rundir::TRAIN_CSV).exists() {
+            return Err(rd_err(
+                "already holds a run: pass --resume to continue it, or choose another --run-dir".into(),
+            ));
+        }
+        None
+    };
+
+    // Environment with the requested tracking and reward; training targets at reset.
+    let mut env_cfg = EnvConfig::load(&cfg.env)?;
+    env_cfg.tracking = cfg.tracking;
+    let mut env = MtEnv::from_config(env_cfg.clone())?;
+    env.set_reward(make_reward(cfg.reward, &cfg.irl_models)?);
+    env.set_reset_split(Split::Train)?;
+    let eval_env = env.clone();
+
+    std::fs::create_dir_all(run_dir.join("checkpoints")).map_err(io(run_dir, "cannot create the run directory"))?;
+    if let Some(st) = &state {
+        rundir::truncate_after(run_dir, st.step)?;
+    } else {
+        rundir::write_atomic(&run_dir.join(rundir::CONFIG_TOML), config_text(cfg).as_bytes())?;
+        let env_text = toml::to_string(&env_cfg).unwrap_or_default();
+        rundir::write_atomic(&run_dir.join("env.toml"), env_text.as_bytes())?;
+    }
+    let logs = Logs::open(run_dir)?;
+
+    let step0 = state.as_ref().map_or(0, |s| s.step);
+    let mut sac_cfg = cfg.sac.clone();
+    // A resumed session draws fresh update noise (the networks come from the checkpoint).
+    sac_cfg.seed = cfg.sac.seed.wrapping_add(step0.wrapping_mul(0x9E37_79B9));
+    let mut sac = Sac::new(&sac_cfg, env.obs_dim(), env.act_dim());
+    if let Some(st) = &state {
+        sac.load_checkpoint(&run_dir.join(&st.weights))?;
+        sac.updates = st.updates;
+    }
+    let mut learner = Learner {
+        cfg: cfg.clone(),
+        run_dir: run_dir.to_path_buf(),
+        replay: EpisodeReplay::new(env.obs_dim(), env.act_dim(), cfg.sac.buffer_size),
+        batch: SeqBatch::new(),
+        sample_rng: StdRng::seed_from_u64(cfg.sac.seed ^ 0x0BA7_C400 ^ step0),
+        step: step0,
+        episodes: state.as_ref().map_or(0, |s| s.episodes),
+        evals: state.as_ref().map_or(0, |s| s.evals),
+        wall0: state.as_ref().map_or(0.0, |s| s.wall_s),
+        start: Instant::now(),
+        eval_time: 0.0,
+        next_eval: state.as_ref().map_or(cfg.sac.eval_every, |s| s.next_eval),
+        next_checkpoint: state.as_ref().map_or(cfg.checkpoint_every, |s| s.next_checkpoint),
+        best: state.as_ref().and_then(|s| s.best.clone()),
+        last_success: state.as_ref().and_then(|s| s.last_success_rate_pct),
+        last_eval_step: state.as_ref().and_then(|s| s.last_eval_step),
+        sessions: state.as_ref().map_or(1, |s| s.sessions + 1),
+        learn_from: None,
+        session_updates: 0,
+        losses: LossAcc::default(),
+        window: VecDeque::new(),
+        logs,
+        eval_env,
+        sac,
+    };
+    learner.window.push_back((0.0, step0));
+    let mut explore_rng = StdRng::seed_from_u64(cfg.sac.seed ^ 0x00E1_9A0E ^ step0);
+    let random_until = if state.is_some() { 0 } else { cfg.sac.heatup_steps };
+
+    if learner.step < cfg.sac.total_steps {
+        if cfg.workers == 0 {
+            learner.run_sync(&mut env, &mut explore_rng, random_until, observer)?;
+        } else {
+            learner.run_threaded(&env, random_until, observer)?;
+        }
+    }
+    learner.finish(observer)?;
+    let train_s = (learner.start.elapsed().as_secs_f64() - learner.eval_time).max(1e-9);
+    Ok(TrainReport {
+        run_dir: run_dir.to_path_buf(),
+        steps: learner.step,
+        session_steps: learner.step - step0,
+        session_train_s: train_s,
+        steps_per_s: (learner.step - step0) as f64 / train_s,
+        episodes: learner.episodes,
+        updates: learner.sac.updates,
+        best: learner.best.clone(),
+        resumed_from: state.map(|s| s.step),
+    })
+}
+
+fn config_text(cfg: &TrainConfig) -> String {
+    let abs = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    let resolved = TrainConfig {
+        env: abs(&cfg.env),
+        irl_models: abs(&cfg.irl_models),
+        ..cfg.clone()
+    };
+    format!(
+        "# Resolved training config of this run (mtnav {}); `mtnav train --resume` reads it.\n{}",
+        env!("CARGO_PKG_VERSION"),
+        resolved.to_toml()
+    )
+}
+
+/// The acting part of `sac` (a snapshot for workers and evaluation).
+pub fn policy_snapshot(sac: &Sac) -> PolicyModel {
+    PolicyModel {
+        arch: PolicyArch {
+            format: "mtnav-sac-policy-v1".into(),
+            obs_dim: sac.obs_dim,
+            act_dim: sac.act_dim,
+            hidden: sac.cfg.hidden.clone(),
+            embedder: sac.cfg.embedder,
+            embedder_size: sac.cfg.embedder_size,
+            log_std_min: sac.cfg.log_std_min,
+            log_std_max: sac.cfg.log_std_max,
+        },
+        embedder: sac.embedder.clone(),
+        policy: sac.policy.clone(),
+    }
+}
+
+/// One finished training episode (from a worker, or from the synchronous loop).
+struct EpisodeData {
+    worker: usize,
+    /// `(n + 1) · obs_dim` observations, `n · act_dim` actions, `n` rewards.
+    obs: Vec<f32>,
+    act: Vec<f32>,
+    rew: Vec<f32>,
+    terminated: bool,
+    target: TargetRef,
+    success: bool,
+    path_ratio: f64,
+}
+
+impl EpisodeData {
+    fn len(&self) -> usize {
+        self.rew.len()
+    }
+}
+
+#[derive(Default)]
+struct LossAcc {
+    n: u32,
+    sum: [f64; 7],
+}
+
+impl LossAcc {
+    fn add(&mut self, l: &Losses) {
+        let v = [l.q1_loss, l.q2_loss, l.policy_loss, l.alpha_loss, l.alpha, l.entropy, l.q_mean];
+        for (s, x) in self.sum.iter_mut().zip(v) {
+            *s += f64::from(x);
+        }
+        self.n += 1;
+    }
+    fn take_csv(&mut self) -> String {
+        let out = if self.n == 0 {
+            ",,,,,,".to_string()
+        } else {
+            let n = f64::from(self.n);
+            self.sum.iter().map(|s| format!("{:.6}", s / n)).collect::<Vec<_>>().join(",")
+        };
+        *self = LossAcc::default();
+        out
+    }
+}
+
+struct Learner {
+    cfg: TrainConfig,
+    run_dir: PathBuf,
+    sac: Sac,
+    replay: EpisodeReplay,
+    batch: SeqBatch,
+    sample_rng: StdRng,
+    step: u64,
+    episodes: u64,
+    evals: u64,
+    wall0: f64,
+    start: Instant,
+    /// Seconds of this session spent evaluating.
+    eval_time: f64,
+    next_eval: u64,
+    next_checkpoint: u64,
+    best: Option<BestEval>,
+    last_success: Option<f64>,
+    last_eval_step: Option<u64>,
+    sessions: u64,
+    /// Step at which updates began in this session (replay ≥ heatup).
+    learn_from: Option<u64>,
+    session_updates: u64,
+    losses: LossAcc,
+    /// (session seconds, step) of recent episode ends, for steps/s.
+    window: VecDeque<(f64, u64)>,
+    logs: Logs,
+    eval_env: MtEnv,
+}
+
+impl Learner {
+    fn wall_s(&self) -> f64 {
+        self.wall0 + self.start.elapsed().as_secs_f64()
+    }
+
+    /// Updates owed by the update-to-data ratio.
+    fn owed_updates(&mut self) -> u64 {
+        let heat = self.cfg.sac.heatup_steps.max(1) as usize;
+        if self.learn_from.is_none() {
+            if self.replay.len() < heat.max(self.cfg.sac.batch_size.min(heat)) {
+                return 0;
+            }
+            self.learn_from = Some(self.step);
+        }
+        let from = self.learn_from.unwrap_or(self.step);
+        let target = (self.cfg.sac.update_to_data * (self.step - from) as f64).floor() as u64;
+        target.saturating_sub(self.session_updates)
+    }
+
+    fn update_once(&mut self) {
+        let c = &self.cfg.sac;
+        self.replay.sample(c.batch_size, c.seq_len, c.burn_in, &mut self.sample_rng, &mut self.batch);
+        let l = self.sac.update(&self.batch);
+        self.losses.add(&l);
+        self.session_updates += 1;
+    }
+
+    /// Stores a finished episode's transitions (threaded mode).
+    fn store(&mut self, ep: &EpisodeData) {
+        let (od, ad) = (self.sac.obs_dim, self.sac.act_dim);
+        self.replay.start_episode(&ep.obs[..od]);
+        let n = ep.len();
+        for t in 0..n {
+            let last = t + 1 == n;
+            self.replay.push(
+                &ep.act[t * ad..(t + 1) * ad],
+                ep.rew[t],
+                &ep.obs[(t + 1) * od..(t + 2) * od],
+                last && ep.terminated,
+                last && !ep.terminated,
+            );
+        }
+        self.step += n as u64;
+    }
+
+    /// Bookkeeping after an episode's steps are counted: log, evaluate, checkpoint. Returns
+    /// `true` when the run is complete.
+    fn episode_done(
+        &mut self,
+        ep: &EpisodeData,
+        pause: Option<&AtomicBool>,
+        observer: &mut dyn FnMut(&Event),
+    ) -> Result<bool, TrainError> {
+        self.episodes += 1;
+        let t = self.start.elapsed().as_secs_f64() - self.eval_time;
+        self.window.push_back((t, self.step));
+        while self.window.len() > 21 {
+            self.window.pop_front();
+        }
+        let sps = match (self.window.front(), self.window.back()) {
+            (Some(a), Some(b)) if b.0 > a.0 => (b.1 - a.1) as f64 / (b.0 - a.0),
+            _ => 0.0,
+        };
+        let ret: f64 = ep.rew.iter().map(|&r| f64::from(r)).sum();
+        let losses = self.losses.take_csv();
+        let wall = self.wall_s();
+        writeln!(
+            self.logs.train,
+            "{},{},{},{},{:.5},{},{},{:.2},{},{losses},{sps:.2},{wall:.1}",
+            self.step,
+            self.episodes,
+            ep.worker,
+            ep.target,
+            ret,
+            ep.len(),
+            u8::from(ep.success),
+            100.0 * ep.path_ratio,
+            self.sac.updates,
+        )
+        .map_err(io(&self.run_dir.join(rundir::TRAIN_CSV), "cannot write"))?;
+        observer(&Event::Progress(ProgressInfo {
+            step: self.step,
+            total_steps: self.cfg.sac.total_steps,
+            episodes: self.episodes,
+            updates: self.sac.updates,
+            steps_per_s: sps,
+            last_success_rate_pct: self.last_success,
+            best_success_rate_pct: self.best.as_ref().map(|b| b.success_rate_pct),
+        }));
+        let done = self.step >= self.cfg.sac.total_steps;
+        if self.step >= self.next_eval && !done {
+            if let Some(p) = pause {
+                p.store(true, Ordering::SeqCst);
+            }
+            let r = self.evaluate(observer);
+            if let Some(p) = pause {
+                p.store(false, Ordering::SeqCst);
+            }
+            r?;
+            self.checkpoint()?;
+        } else if self.step >= self.next_checkpoint && !done {
+            self.checkpoint()?;
+        }
+        Ok(done)
+    }
+
+    fn evaluate(&mut self, observer: &mut dyn FnMut(&Event)) -> Result<(), TrainError> {
+        observer(&Event::EvalStarted { step: self.step });
+        while self.next_eval <= self.step {
+            self.next_eval += self.cfg.sac.eval_every;
+        }
+        let t0 = Instant::now();
+        let policy = policy_snapshot(&self.sac);
+        let s: EvalSummary = evaluate_heldout(
+            &policy,
+            &self.eval_env,
+            self.cfg.sac.eval_episodes,
+            self.cfg.eval_threads,
+            self.cfg.trajectories,
+        )?;
+        self.evals += 1;
+        let is_best = self
+            .best
+            .as_ref()
+            .is_none_or(|b| s.better_than(b.success_rate_pct, b.procedure_time_s));
+        let wall = self.wall_s();
+        if is_best {
+            let b = BestEval {
+                step: self.step,
+                success_rate_pct: s.success_rate_pct,
+                procedure_time_s: s.procedure_time_s,
+                path_ratio_pct: s.path_ratio_pct,
+                wall_s: wall,
+            };
+            self.sac.save_policy(&self.run_dir.join("best.safetensors"))?;
+            let json = serde_json::to_string_pretty(&b).unwrap_or_default();
+            rundir::write_atomic(&self.run_dir.join("best.json"), json.as_bytes())?;
+            self.best = Some(b);
+        }
+        rundir::log_eval(&mut self.logs, &self.run_dir, self.evals, self.step, wall, self.sac.updates, &s, is_best)?;
+        if self.cfg.trajectories {
+            let hz = self.eval_env.sim().config().control_hz;
+            let p = rundir::trajectory_path(&self.run_dir, self.step);
+            rundir::write_trajectories(&p, &s, self.eval_env.anatomy(), hz)?;
+            if is_best {
+                rundir::write_trajectories(&self.run_dir.join("best_trajectories.csv"), &s, self.eval_env.anatomy(), hz)?;
+            }
+        }
+        self.last_success = Some(s.success_rate_pct);
+        self.last_eval_step = Some(self.step);
+        self.eval_time += t0.elapsed().as_secs_f64();
+        observer(&Event::Eval(EvalRecord {
+            eval: self.evals,
+            step: self.step,
+            wall_s: wall,
+            success_rate_pct: s.success_rate_pct,
+            procedure_time_s: s.procedure_time_s,
+            path_ratio_pct: s.path_ratio_pct,
+            eval_wall_s: s.wall_s,
+            best: is_best,
+        }));
+        Ok(())
+    }
+
+    /// Writes `checkpoints/ckpt-STEP.safetensors`, then `checkpoint.json` naming it (both
+    /// atomic; the CSVs are flushed first), then deletes older checkpoint weights.
+    fn checkpoint(&mut self) -> Result<(), TrainError> {
+        while self.next_checkpoint <= self.step {
+            self.next_checkpoint += self.cfg.checkpoint_every;
+        }
+        self.logs.flush(&self.run_dir)?;
+        let rel = format!("checkpoints/ckpt-{:09}.safetensors", self.step);
+        self.sac.save_checkpoint(&self.run_dir.join(&rel))?;
+        let st = CheckpointState {
+            format: rundir::CHECKPOINT_FORMAT.into(),
+            step: self.step,
+            episodes: self.episodes,
+            updates: self.sac.updates,
+            evals: self.evals,
+            wall_s: self.wall_s(),
+            next_eval: self.next_eval,
+            next_checkpoint: self.next_checkpoint,
+            best: self.best.clone(),
+            last_success_rate_pct: self.last_success,
+            last_eval_step: self.last_eval_step,
+            weights: rel.clone(),
+            sessions: self.sessions,
+        };
+        let json = serde_json::to_string_pretty(&st).unwrap_or_default();
+        rundir::write_atomic(&self.run_dir.join(rundir::CHECKPOINT_JSON), json.as_bytes())?;
+        if let Ok(rd) = std::fs::read_dir(self.run_dir.join("checkpoints")) {
+            let keep = Path::new(&rel).file_stem().map(|s| s.to_string_lossy().into_owned());
+            for e in rd.flatten() {
+                let p = e.path();
+                let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned());
+                if stem.is_some() && stem != keep {
+                    let _ = std::fs::remove_file(&p);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// End of the session: a last evaluation (unless one ran at this step), final weights and
+    /// checkpoint.
+    fn finish(&mut self, observer: &mut dyn FnMut(&Event)) -> Result<(), TrainError> {
+        if self.last_eval_step != Some(self.step) {
+            self.evaluate(observer)?;
+        }
+        self.sac.save_policy(&self.run_dir.join("final.safetensors"))?;
+        self.checkpoint()
+    }
+
+    /// `workers = 0`: act and update in one thread, step by step.
+    fn run_sync(
+        &mut self,
+        env: &mut MtEnv,
+        rng: &mut StdRng,
+        random_until: u64,
+        observer: &mut dyn FnMut(&Event),
+    ) -> Result<(), TrainError> {
+        let mut seed_rng = StdRng::seed_from_u64(self.cfg.sac.seed ^ 0x5EED_0000 ^ self.step);
+        let ad = self.sac.act_dim;
+        loop {
+            let obs0 = env.reset(seed_rng.random());
+            let target = env.target().clone();
+            let mut ep = EpisodeData {
+                worker: 0,
+                obs: obs0.clone(),
+                act: Vec::new(),
+                rew: Vec::new(),
+                terminated: false,
+                target,
+                success: false,
+                path_ratio: 0.0,
+            };
+            self.replay.start_episode(&obs0);
+            let mut state = self.sac.initial_state();
+            let mut obs = obs0;
+            loop {
+                let pa = self.sac.act(&obs, &mut state, false, rng);
+                let a: Vec<f32> = if self.step < random_until {
+                    (0..ad).map(|_| rng.random_range(-1.0f32..=1.0)).collect()
+                } else {
+                    pa
+                };
+                let st = env.step(&a);
+                self.replay.push(&a, st.reward as f32, &st.obs, st.terminated, st.truncated);
+                self.step += 1;
+                ep.act.extend_from_slice(&a);
+                ep.rew.push(st.reward as f32);
+                for _ in 0..self.owed_updates() {
+                    self.update_once();
+                }
+                obs = st.obs;
+                if st.terminated || st.truncated {
+                    ep.terminated = st.terminated;
+                    break;
+                }
+            }
+            ep.success = env.info().success;
+            ep.path_ratio = env.info().path_ratio;
+            if self.episode_done(&ep, None, observer)? {
+                return Ok(());
+            }
+        }
+    }
+
+    /// `workers ≥ 1`: rollout threads + this learner thread.
+    fn run_threaded(
+        &mut self,
+        env: &MtEnv,
+        random_until: u64,
+        observer: &mut dyn FnMut(&Event),
+    ) -> Result<(), TrainError> {
+        let w = self.cfg.workers;
+        let shared = Shared {
+            policy: Mutex::new(Arc::new(policy_snapshot(&self.sac))),
+            stop: AtomicBool::new(false),
+            pause: AtomicBool::new(false),
+            started: AtomicU64::new(self.step),
+            random_until,
+        };
+        let (tx, rx) = sync_channel::<EpisodeData>(w);
+        let seed = self.cfg.sac.seed;
+        let step0 = self.step;
+        std::thread::scope(|s| {
+            for k in 0..w {
+                let tx = tx.clone();
+                let mut env = env.clone();
+                let shared = &shared;
+                s.spawn(move || {
+                    let rng = StdRng::seed_from_u64(seed ^ 0x00E1_9A0E ^ step0 ^ ((k as u64 + 1) << 40));
+                    worker(k, &mut env, shared, tx, rng);
+                });
+            }
+            drop(tx);
+            let r = self.learn(&rx, &shared, observer);
+            shared.stop.store(true, Ordering::SeqCst);
+            drop(rx);
+            r
+        })
+    }
+
+    fn learn(
+        &mut self,
+        rx: &Receiver<EpisodeData>,
+        shared: &Shared,
+        observer: &mut dyn FnMut(&Event),
+    ) -> Result<(), TrainError> {
+        loop {
+            let msg = if self.owed_updates() > 0 {
+                self.update_once();
+                match rx.try_recv() {
+                    Ok(ep) => Some(ep),
+                    Err(TryRecvError::Empty) => None,
+                    Err(TryRecvError::Disconnected) => return Ok(()),
+                }
+            } else {
+                match rx.recv_timeout(Duration::from_secs(1)) {
+                    Ok(ep) => Some(ep),
+                    Err(std::sync::mpsc::RecvTimeoutError::Timeout) => None,
+                    Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return Ok(()),
+                }
+            };
+            if let Some(ep) = msg {
+                self.store(&ep);
+                let done = self.episode_done(&ep, Some(&shared.pause), observer)?;
+                if let Ok(mut p) = shared.policy.lock() {
+                    *p = Arc::new(policy_snapshot(&self.sac));
+                }
+                if done {
+                    return Ok(());
+                }
+            }
+        }
+    }
+}
+
+struct Shared {
+    policy: Mutex<Arc<PolicyModel>>,
+    stop: AtomicBool,
+    pause: AtomicBool,
+    /// Exploration steps started by all workers (for the random-action heat-up).
+    started: AtomicU64,
+    random_until: u64,
+}
+
+/// A rollout worker: whole episodes with the latest policy snapshot, until `stop`.
+fn worker(k: usize, env: &mut MtEnv, shared: &Shared, tx: SyncSender<EpisodeData>, mut rng: StdRng) {
+    let ad = env.act_dim();
+    while !shared.stop.load(Ordering::Relaxed) {
+        let policy = match shared.policy.lock() {
+            Ok(p) => p.clone(),
+            Err(_) => return,
+        };
+        let obs0 = env.reset(rng.random());
+        let mut ep = EpisodeData {
+            worker: k,
+            obs: obs0.clone(),
+            act: Vec::new(),
+            rew: Vec::new(),
+            terminated: false,
+            target: env.target().clone(),
+            success: false,
+            path_ratio: 0.0,
+        };
+        let mut state = policy.initial_state();
+        let mut obs = obs0;
+        loop {
+            while shared.pause.load(Ordering::Relaxed) {
+                if shared.stop.load(Ordering::Relaxed) {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            if shared.stop.load(Ordering::Relaxed) {
+                return;
+            }
+            let pa = policy.act(&obs, &mut state, false, &mut rng);
+            let a: Vec<f32> = if shared.started.fetch_add(1, Ordering::Relaxed) < shared.random_until {
+                (0..ad).map(|_| rng.random_range(-1.0f32..=1.0)).collect()
+            } else {
+                pa
+            };
+            let st = env.step(&a);
+            ep.act.extend_from_slice(&a);
+            ep.rew.push(st.reward as f32);
+            ep.obs.extend_from_slice(&st.obs);
+            obs = st.obs;
+            if st.terminated || st.truncated {
+                ep.terminated = st.terminated;
+                break;
+            }
+        }
+        ep.success = env.info().success;
+        ep.path_ratio = env.info().path_ratio;
+        if tx.send(ep).is_err() {
+            return;
+        }
+    }
+}
