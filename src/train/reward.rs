@@ -3,19 +3,25 @@
 //! R1 is [`DenseReward`]. R2 / R3 come from `mtnav::irl` (`IrlReward::load(models_dir)`,
 //! `ShapedReward` = R1 + 0.001 · R2); until that module is in main, [`load_irl`] returns
 //! [`TrainError::IrlUnavailable`] ("IRL models not available: run `mtnav irl fit demos/`").
-//! When it lands, only [`load_irl`] (and the `Shaped` arm, if `ShapedReward` is used) change.
+//! When it lands, only [`load_irl`] changes (to `IrlReward::load_for_env`, which also checks
+//! that the networks read this environment's observation layout), and the interim `Shaped`
+//! below can give way to `ShapedReward` (same formula).
 
 use std::path::Path;
 
 use super::{RewardKind, TrainError};
-use crate::env::{DenseReward, Reward, RewardContext};
+use crate::env::{DenseReward, MtEnv, Reward, RewardContext};
 
 /// Paper Eq. R3's scaling factor α ("a scaling factor of 0.001 was used").
 pub const SHAPING_ALPHA: f64 = 0.001;
 
-/// The reward of `kind`, with the IRL networks (if needed) from `models_dir`.
-pub fn make_reward(kind: RewardKind, models_dir: &Path) -> Result<Box<dyn Reward + Send>, TrainError> {
-    make_reward_with(kind, || load_irl(models_dir))
+/// The reward of `kind` for `env`, with the IRL networks (if needed) from `models_dir`.
+pub fn make_reward(
+    kind: RewardKind,
+    models_dir: &Path,
+    env: &MtEnv,
+) -> Result<Box<dyn Reward + Send>, TrainError> {
+    make_reward_with(kind, || load_irl(models_dir, env))
 }
 
 /// Like [`make_reward`] with an explicit source of R2 (tests pass a stub).
@@ -34,9 +40,11 @@ pub fn make_reward_with(
     })
 }
 
-/// R2 from `models_dir`. `mtnav::irl` is not in main yet: this is the line to replace by
-/// `Ok(Box::new(crate::irl::IrlReward::load(models_dir)?))`.
-pub fn load_irl(models_dir: &Path) -> Result<Box<dyn Reward + Send>, TrainError> {
+/// R2 from `models_dir` for `env`. `mtnav::irl` is not in main yet: this body is the line to
+/// replace by `Ok(Box::new(crate::irl::IrlReward::load_for_env(models_dir, env)?))` (plus a
+/// `From<IrlError>` for [`TrainError`]).
+pub fn load_irl(models_dir: &Path, env: &MtEnv) -> Result<Box<dyn Reward + Send>, TrainError> {
+    let _ = env;
     Err(TrainError::IrlUnavailable {
         models_dir: models_dir.to_path_buf(),
         cause: "this build has no IRL reward (mtnav::irl) yet".into(),

@@ -11,7 +11,7 @@
 //!   checkpoint.json        the last checkpoint: counters, best evaluation, weights file
 //!   checkpoints/ckpt-STEP.safetensors (+ .json)   all networks + log α
 //!   best.safetensors (+ .json)    policy (embedder + head) of the best evaluation
-//!   best.json              that evaluation's metrics
+//!   best_eval.json         that evaluation's metrics
 //!   final.safetensors (+ .json)   policy at the end of the run
 //!   trajectories/eval-STEP.csv    tip trajectories of every evaluation episode
 //! ```

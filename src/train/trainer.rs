@@ -125,7 +125,8 @@ pub fn train_run(
     let mut env_cfg = EnvConfig::load(&cfg.env)?;
     env_cfg.tracking = cfg.tracking;
     let mut env = MtEnv::from_config(env_cfg.clone())?;
-    env.set_reward(make_reward(cfg.reward, &cfg.irl_models)?);
+    let reward = make_reward(cfg.reward, &cfg.irl_models, &env)?;
+    env.set_reward(reward);
     env.set_reset_split(Split::Train)?;
     let eval_env = env.clone();
 
@@ -443,7 +444,7 @@ impl Learner {
             };
             self.sac.save_policy(&self.run_dir.join("best.safetensors"))?;
             let json = serde_json::to_string_pretty(&b).unwrap_or_default();
-            rundir::write_atomic(&self.run_dir.join("best.json"), json.as_bytes())?;
+            rundir::write_atomic(&self.run_dir.join("best_eval.json"), json.as_bytes())?;
             self.best = Some(b);
         }
         rundir::log_eval(&mut self.logs, &self.run_dir, self.evals, self.step, wall, self.sac.updates, &s, is_best)?;
@@ -617,8 +618,15 @@ impl Learner {
         shared: &Shared,
         observer: &mut dyn FnMut(&Event),
     ) -> Result<(), TrainError> {
+        // The learner may lag the update-to-data ratio by at most one episode's worth of
+        // updates before it stops taking episodes (the workers then block on the channel).
+        let lag = (self.eval_env.config().max_steps as f64 * self.cfg.sac.update_to_data).ceil() as u64;
         loop {
-            let msg = if self.owed_updates() > 0 {
+            let owed = self.owed_updates();
+            let msg = if owed > lag {
+                self.update_once();
+                None
+            } else if owed > 0 {
                 self.update_once();
                 match rx.try_recv() {
                     Ok(ep) => Some(ep),
