@@ -34,17 +34,23 @@ pub enum DeviceError {
     Invalid { path: String, message: String },
 }
 
+/// Reads and parses a TOML config file; errors name the file (and toml's message the key).
+pub(crate) fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<(T, String), DeviceError> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| DeviceError::Io {
+        path: name.clone(),
+        source,
+    })?;
+    let cfg = toml::from_str(&text).map_err(|e| DeviceError::Invalid {
+        path: name.clone(),
+        message: e.message().to_string(),
+    })?;
+    Ok((cfg, name))
+}
+
 impl DeviceConfig {
     pub fn load(path: &Path) -> Result<Self, DeviceError> {
-        let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| DeviceError::Io {
-            path: name.clone(),
-            source,
-        })?;
-        let cfg: DeviceConfig = toml::from_str(&text).map_err(|e| DeviceError::Invalid {
-            path: name.clone(),
-            message: e.message().to_string(),
-        })?;
+        let (cfg, name): (DeviceConfig, String) = load_toml(path)?;
         let positive = [
             ("outer_diameter_mm", cfg.outer_diameter_mm),
             ("youngs_modulus_mpa", cfg.youngs_modulus_mpa),

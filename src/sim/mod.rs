@@ -83,15 +83,7 @@ impl Default for SimConfig {
 
 impl SimConfig {
     pub fn load(path: &Path) -> Result<Self, DeviceError> {
-        let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| DeviceError::Io {
-            path: name.clone(),
-            source,
-        })?;
-        let cfg: SimConfig = toml::from_str(&text).map_err(|e| DeviceError::Invalid {
-            path: name.clone(),
-            message: e.message().to_string(),
-        })?;
+        let (cfg, name): (SimConfig, String) = device::load_toml(path)?;
         let checks = [
             ("control_hz", cfg.control_hz > 0.0),
             ("max_translation_mm_s", cfg.max_translation_mm_s > 0.0),
