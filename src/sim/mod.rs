@@ -53,11 +53,18 @@ pub struct SimConfig {
     pub friction: f64,
     pub contact_stiffness_n_per_mm: f64,
     pub axial_stiffness_n: f64,
+    /// A substep's equilibrium is accepted when no free node has a net force above this (N).
+    #[serde(default = "default_force_tolerance")]
+    pub force_tolerance_n: f64,
     /// Catheter insertion at reset (mm).
     pub initial_insertion_mm: f64,
     /// How far the guidewire tip starts ahead of the catheter tip (mm).
     #[serde(default = "default_wire_lead")]
     pub initial_wire_lead_mm: f64,
+}
+
+fn default_force_tolerance() -> f64 {
+    1e-3
 }
 
 fn default_wire_lead() -> f64 {
@@ -75,6 +82,7 @@ impl Default for SimConfig {
             friction: 0.03,
             contact_stiffness_n_per_mm: 50.0,
             axial_stiffness_n: 200.0,
+            force_tolerance_n: default_force_tolerance(),
             initial_insertion_mm: 10.0,
             initial_wire_lead_mm: default_wire_lead(),
         }
@@ -96,6 +104,7 @@ impl SimConfig {
                 cfg.contact_stiffness_n_per_mm > 0.0,
             ),
             ("axial_stiffness_n", cfg.axial_stiffness_n > 0.0),
+            ("force_tolerance_n", cfg.force_tolerance_n > 0.0),
             ("initial_insertion_mm", cfg.initial_insertion_mm >= 0.0),
             ("initial_wire_lead_mm", cfg.initial_wire_lead_mm.is_finite()),
         ];
@@ -191,7 +200,7 @@ impl Simulator {
         let params = SolverParams {
             axial_stiffness: cfg.axial_stiffness_n,
             max_iterations: cfg.iterations_per_substep,
-            force_tolerance: 1e-3,
+            force_tolerance: cfg.force_tolerance_n,
             max_step: 0.5,
         };
         // The devices enter through a sheath on the centreline, aligned with the vessel: the
