@@ -297,6 +297,13 @@ impl Rod {
             // Lagged friction weights and contact forces at the current iterate.
             if let Some(c) = contact {
                 for j in self.fixed..n {
+                    // A node that moved less than its clearance at its last query is still
+                    // clear of the wall (distances are 1-Lipschitz): keep the cached bound.
+                    if it > 0 && ws.contact_pen[j] + (self.x[j] - ws.contact_at[j]).norm() < 0.0 {
+                        ws.normal_force[j] = 0.0;
+                        ws.friction_w[j] = 0.0;
+                        continue;
+                    }
                     let q = c.lumen.query(&self.x[j], self.radius[j]);
                     ws.contact_pen[j] = q.penetration;
                     ws.contact_normal[j] = q.normal;
