@@ -53,11 +53,18 @@ pub struct SimConfig {
     pub friction: f64,
     pub contact_stiffness_n_per_mm: f64,
     pub axial_stiffness_n: f64,
+    /// A substep's equilibrium is accepted when no free node has a net force above this (N).
+    #[serde(default = "default_force_tolerance")]
+    pub force_tolerance_n: f64,
     /// Catheter insertion at reset (mm).
     pub initial_insertion_mm: f64,
     /// How far the guidewire tip starts ahead of the catheter tip (mm).
     #[serde(default = "default_wire_lead")]
     pub initial_wire_lead_mm: f64,
+}
+
+fn default_force_tolerance() -> f64 {
+    1e-3
 }
 
 fn default_wire_lead() -> f64 {
@@ -75,6 +82,7 @@ impl Default for SimConfig {
             friction: 0.03,
             contact_stiffness_n_per_mm: 50.0,
             axial_stiffness_n: 200.0,
+            force_tolerance_n: default_force_tolerance(),
             initial_insertion_mm: 10.0,
             initial_wire_lead_mm: default_wire_lead(),
         }
@@ -83,15 +91,7 @@ impl Default for SimConfig {
 
 impl SimConfig {
     pub fn load(path: &Path) -> Result<Self, DeviceError> {
-        let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| DeviceError::Io {
-            path: name.clone(),
-            source,
-        })?;
-        let cfg: SimConfig = toml::from_str(&text).map_err(|e| DeviceError::Invalid {
-            path: name.clone(),
-            message: e.message().to_string(),
-        })?;
+        let (cfg, name): (SimConfig, String) = device::load_toml(path)?;
         let checks = [
             ("control_hz", cfg.control_hz > 0.0),
             ("max_translation_mm_s", cfg.max_translation_mm_s > 0.0),
@@ -104,6 +104,7 @@ impl SimConfig {
                 cfg.contact_stiffness_n_per_mm > 0.0,
             ),
             ("axial_stiffness_n", cfg.axial_stiffness_n > 0.0),
+            ("force_tolerance_n", cfg.force_tolerance_n > 0.0),
             ("initial_insertion_mm", cfg.initial_insertion_mm >= 0.0),
             ("initial_wire_lead_mm", cfg.initial_wire_lead_mm.is_finite()),
         ];
@@ -199,7 +200,7 @@ impl Simulator {
         let params = SolverParams {
             axial_stiffness: cfg.axial_stiffness_n,
             max_iterations: cfg.iterations_per_substep,
-            force_tolerance: 1e-3,
+            force_tolerance: cfg.force_tolerance_n,
             max_step: 0.5,
         };
         // The devices enter through a sheath on the centreline, aligned with the vessel: the
