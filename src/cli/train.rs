@@ -171,7 +171,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&s)?);
     } else {
         println!(
-            "{}: {} episodes on the {} held-out targets, {tracking} tracking, deterministic policy ({:.0} s)",
+            "{}: {} episodes on the {} held-out targets, {tracking} tracking, deterministic policy ({:.1} s)",
             a.policy.display(),
             s.episodes.len(),
             mtnav::train::eval_targets(&env).len(),
@@ -192,7 +192,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             }
             let ok = eps.iter().filter(|e| e.success).count();
             let pr = eps.iter().map(|e| e.path_ratio).sum::<f64>() / eps.len() as f64;
-            println!("    {t:<12} {ok}/{}  {:.1} %", eps.len(), 100.0 * pr);
+            println!("    {:<12} {ok}/{}  {:.1} %", t.to_string(), eps.len(), 100.0 * pr);
         }
     }
     if let Some(path) = a.plot {
