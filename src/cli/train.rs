@@ -199,7 +199,8 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         let anatomy = env.anatomy().clone();
         let first = &s.episodes[0].target;
         let mut scene = Scene::anatomy(&anatomy);
-        scene.title = format!("{}: tip trajectories to {first}", a.policy.display());
+        let name = a.policy.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned());
+        scene.title = format!("{name}: tips to {first}");
         for e in s.episodes.iter().filter(|e| &e.target == first) {
             for (d, c, name, width) in [
                 (1usize, colours::CATHETER, "catheter tip", 3),
