@@ -12,6 +12,7 @@ pub mod atomic;
 pub mod demo;
 pub mod env;
 pub mod fluoro;
+pub mod irl;
 pub mod lumen;
 pub mod nn;
 pub mod plot;

@@ -43,6 +43,12 @@ enum Command {
         #[command(subcommand)]
         what: SimCommand,
     },
+    /// Maximum-entropy IRL: fit one reward network per target branch from demonstrations,
+    /// or draw a fitted reward over the anatomy.
+    Irl {
+        #[command(subcommand)]
+        what: IrlCommand,
+    },
     /// The recording studio: drive the guidewire (arrows) and catheter (W/A/S/D) from the
     /// keyboard in a full-screen terminal app, one MCAP demonstration per target; `--auto`
     /// records the scripted expert instead (no terminal needed).
@@ -156,6 +162,50 @@ enum DemosCommand {
 }
 
 #[derive(Subcommand)]
+enum IrlCommand {
+    /// Fit the LICA and RICA reward networks (Boltzmann policy over the 81 discrete actions,
+    /// full-batch Adam) with leave-demos-out metrics; writes models/irl-{lica,rica}.* .
+    Fit {
+        /// Directory of .mcap demonstrations (both branches).
+        dir: PathBuf,
+        /// Output directory for irl-<branch>.safetensors + irl-<branch>.json.
+        #[arg(long, default_value = "models")]
+        out: PathBuf,
+        /// Full-batch Adam iterations per fit (each held-out fold and the final fit).
+        #[arg(long, default_value_t = mtnav::irl::DEFAULT_ITERATIONS)]
+        iterations: usize,
+        /// Seed of the weight initialisation (the same for every branch).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Leave-demos-out folds for the held-out metric.
+        #[arg(long, default_value_t = 5)]
+        folds: usize,
+        /// Weight of the policy-entropy bonus (0 = maximum likelihood).
+        #[arg(long, default_value_t = 0.0)]
+        entropy_weight: f32,
+    },
+    /// Draw a fitted reward over the 2D anatomy (max over actions at tip positions along all
+    /// branches) with the branch's demonstrated tip paths on top.
+    Show {
+        /// Model weights (e.g. models/irl-lica.safetensors).
+        model: PathBuf,
+        /// Figure to write (.png or .svg).
+        #[arg(long)]
+        out: PathBuf,
+        /// Environment config naming the anatomy (TOML).
+        #[arg(long, default_value = DEFAULT_ENV)]
+        env: PathBuf,
+        /// Demonstrations whose tip paths are drawn.
+        #[arg(long, default_value = "demos")]
+        demos: PathBuf,
+        /// Target in the observations, region:split:index (default: the branch's middle
+        /// training target).
+        #[arg(long)]
+        target: Option<String>,
+    },
+}
+
+#[derive(Subcommand)]
 enum SimCommand {
     /// Random actions with both devices through the environment (training targets): control
     /// steps per second on one thread, node count, substeps, solver iterations, episodes and
@@ -257,6 +307,36 @@ fn main() -> ExitCode {
                 Path::new("configs/devices/guidewire.toml"),
                 Path::new("configs/devices/catheter.toml"),
             ),
+        },
+        Command::Irl { what } => match what {
+            IrlCommand::Fit {
+                dir,
+                out,
+                iterations,
+                seed,
+                folds,
+                entropy_weight,
+            } => cli::irl::fit(&cli::irl::FitArgs {
+                dir: &dir,
+                out: &out,
+                iterations,
+                seed,
+                folds,
+                entropy_weight,
+            }),
+            IrlCommand::Show {
+                model,
+                out,
+                env,
+                demos,
+                target,
+            } => cli::irl::show(&cli::irl::ShowArgs {
+                model: &model,
+                out: &out,
+                env: &env,
+                demos: &demos,
+                target: target.as_deref(),
+            }),
         },
         Command::Record {
             branch,

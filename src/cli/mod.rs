@@ -3,6 +3,7 @@
 
 pub mod anatomy;
 pub mod bench_nn;
+pub mod irl;
 pub mod record;
 pub mod sim;
 pub mod sim_validate;
