@@ -388,6 +388,8 @@ impl Learner {
             self.sac.updates,
         )
         .map_err(io(&self.run_dir.join(rundir::TRAIN_CSV), "cannot write"))?;
+        // One row per few seconds: flush so `tail -f train.csv` follows the run.
+        self.logs.train.flush().map_err(io(&self.run_dir.join(rundir::TRAIN_CSV), "cannot write"))?;
         observer(&Event::Progress(ProgressInfo {
             step: self.step,
             total_steps: self.cfg.sac.total_steps,
