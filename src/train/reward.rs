@@ -40,15 +40,16 @@ pub fn make_reward_with(
     })
 }
 
-/// R2 from `models_dir` for `env`. `mtnav::irl` is not in main yet: this body is the line to
-/// replace by `Ok(Box::new(crate::irl::IrlReward::load_for_env(models_dir, env)?))` (plus a
-/// `From<IrlError>` for [`TrainError`]).
+/// R2 from `models_dir` for `env` (`mtnav::irl::IrlReward::load_for_env`, which also checks
+/// that the networks read this environment's observation layout); any failure is
+/// [`TrainError::IrlUnavailable`] with the IRL error as the cause.
 pub fn load_irl(models_dir: &Path, env: &MtEnv) -> Result<Box<dyn Reward + Send>, TrainError> {
-    let _ = env;
-    Err(TrainError::IrlUnavailable {
-        models_dir: models_dir.to_path_buf(),
-        cause: "this build has no IRL reward (mtnav::irl) yet".into(),
-    })
+    crate::irl::IrlReward::load_for_env(models_dir, env)
+        .map(|r| Box::new(r) as Box<dyn Reward + Send>)
+        .map_err(|e| TrainError::IrlUnavailable {
+            models_dir: models_dir.to_path_buf(),
+            cause: e.to_string(),
+        })
 }
 
 /// R3 = R1 + α · R2 over any R2. Interim: to be replaced by `mtnav::irl::ShapedReward` when
