@@ -1,11 +1,10 @@
 //! The one place that turns `--reward dense|irl|shaped` into the environment's reward.
 //!
-//! R1 is [`DenseReward`]. R2 / R3 come from `mtnav::irl` (`IrlReward::load(models_dir)`,
-//! `ShapedReward` = R1 + 0.001 · R2); until that module is in main, [`load_irl`] returns
-//! [`TrainError::IrlUnavailable`] ("IRL models not available: run `mtnav irl fit demos/`").
-//! When it lands, only [`load_irl`] changes (to `IrlReward::load_for_env`, which also checks
-//! that the networks read this environment's observation layout), and the interim `Shaped`
-//! below can give way to `ShapedReward` (same formula).
+//! R1 is [`DenseReward`]. R2 is `mtnav::irl::IrlReward` (loaded by [`load_irl`] from the
+//! models directory and checked against the environment's observation layout; any failure is
+//! "IRL models not available: run `mtnav irl fit demos/`"). R3 = R1 + 0.001 · R2 is the
+//! private `Shaped` below over any R2 (same formula as `mtnav::irl::ShapedReward`; kept
+//! generic so tests can wire a stub R2).
 
 use std::path::Path;
 
