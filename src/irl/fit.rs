@@ -20,8 +20,9 @@
 //! biases, `λ_w` = [`FitConfig::weight_decay`]). Gradient steps are Adam (paper Eq. 1's
 //! ascent on `−L`), **full batch**: one iteration = one Adam step on the gradient over all
 //! of the branch's demonstrated pairs (≈ 1,700 per branch for the shipped demos). The paper's
-//! 10⁶ iterations are not specified further; 3,000 full-batch steps evaluate ≈ 5·10⁶
-//! per-sample gradients.
+//! 10⁶ iterations are not specified further (batch size unknown); the default 4,000
+//! full-batch steps evaluate ≈ 7·10⁶ per-sample gradients per fit, i.e. as many as 10⁶
+//! iterations with mini-batches of ~7.
 //!
 //! The network is initialised from `StdRng::seed_from_u64(seed)` (PyTorch's default uniform
 //! init), so with the same seed every branch — and every held-out fold — starts from the
@@ -68,9 +69,9 @@ pub struct FitConfig {
     pub seed: u64,
 }
 
-/// Default full-batch iterations: one branch (5 folds + the final fit, ≈ 1,700 pairs) fits
-/// in well under two minutes on one core (see the README's figure).
-pub const DEFAULT_ITERATIONS: usize = 1500;
+/// Default full-batch iterations: one branch (5 folds + the final fit, ≈ 1,700 pairs, i.e.
+/// 24,000 Adam steps of ≈ 3 ms) fits in ≈ 75 s on one core (measured on the shipped demos).
+pub const DEFAULT_ITERATIONS: usize = 4000;
 
 impl Default for FitConfig {
     fn default() -> Self {
@@ -305,6 +306,7 @@ pub fn fit_net(
     progress: &mut dyn FnMut(u64),
 ) -> Result<(Mlp, f64), IrlError> {
     cfg.validate()?;
+    let _ftz = FlushDenormals::new();
     let mut net = cfg.init_net(data.dim, data.n_actions);
     if rows.is_empty() {
         return Ok((net, f64::NAN));
@@ -381,6 +383,43 @@ pub fn fit_net(
     }
     progress((cfg.iterations % report_every) as u64);
     Ok((net, loss))
+}
+
+/// Flush-to-zero and denormals-are-zero on this thread while alive (x86_64 SSE; a no-op
+/// elsewhere); the previous mode is restored on drop. Once the policy is confident, the
+/// probabilities of unlikely actions (and their gradients) fall below f32's normal range,
+/// and subnormal arithmetic slowed the matrix products several-fold. Results stay
+/// deterministic (only values below ~1.2e-38 are affected).
+struct FlushDenormals {
+    #[cfg(target_arch = "x86_64")]
+    saved: u32,
+}
+
+impl FlushDenormals {
+    #[allow(deprecated)]
+    fn new() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            // SAFETY: reading and writing MXCSR only changes this thread's SSE rounding
+            // flags; FTZ (bit 15) and DAZ (bit 6) are supported by every x86_64 CPU.
+            let saved = unsafe { std::arch::x86_64::_mm_getcsr() };
+            unsafe { std::arch::x86_64::_mm_setcsr(saved | 0x8040) };
+            FlushDenormals { saved }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        FlushDenormals {}
+    }
+}
+
+impl Drop for FlushDenormals {
+    #[allow(deprecated)]
+    fn drop(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: restores the value read in `new`.
+        unsafe {
+            std::arch::x86_64::_mm_setcsr(self.saved)
+        };
+    }
 }
 
 /// NLL and accuracy of the Boltzmann policy of `net` on `rows` of `data` (zero samples:
