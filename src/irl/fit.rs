@@ -12,12 +12,17 @@
 //! is, over the `N` demonstrated pairs `(s_i, a_i)` of one branch,
 //!
 //! ```text
-//! L = (1/N) Σ_i −log π(a_i|s_i)  −  λ_H · (1/N) Σ_i H(π(·|s_i))  +  (λ_w/2) Σ ‖W‖²
+//! L = (1/N) Σ_i −log π(a_i|s_i)  −  λ_H · (1/N) Σ_i H(π(·|s_i))
+//!     +  (λ_R/2) · (1/N) Σ_i Σ_a R̄(s_i, a)²  +  (λ_w/2) Σ ‖W‖²
 //! ```
 //!
 //! with `H(p) = −Σ_a p_a log p_a` (paper Eq. 2's entropy; `λ_H` = [`FitConfig::entropy_weight`],
-//! 0 gives plain maximum likelihood) and an L2 penalty on the weight matrices (not the
-//! biases, `λ_w` = [`FitConfig::weight_decay`]). Gradient steps are Adam (paper Eq. 1's
+//! 0 gives plain maximum likelihood), `R̄(s, a) = R(s, a) − mean_a' R(s, a')` the centred
+//! reward (`λ_R` = [`FitConfig::reward_penalty`]: the scripted demonstrations are nearly
+//! deterministic, and without it the likelihood keeps pushing the other actions' rewards
+//! down without bound — centred rewards of several hundred, more off the demonstrated paths —
+//! while it keeps them O(10) at almost the same likelihood) and an L2 penalty on the weight
+//! matrices (not the biases, `λ_w` = [`FitConfig::weight_decay`]). Gradient steps are Adam (paper Eq. 1's
 //! ascent on `−L`), **full batch**: one iteration = one Adam step on the gradient over all
 //! of the branch's demonstrated pairs (≈ 1,700 per branch for the shipped demos). The paper's
 //! 10⁶ iterations are not specified further (batch size unknown); the default 4,000
@@ -60,6 +65,9 @@ pub struct FitConfig {
     pub entropy_weight: f32,
     /// L2 weight `λ_w` on the weight matrices.
     pub weight_decay: f32,
+    /// Weight `λ_R` of the mean squared centred reward (bounds the reward scale).
+    #[serde(default)]
+    pub reward_penalty: f32,
     /// Global gradient-norm clip before each Adam step.
     pub max_grad_norm: f32,
     /// Folds of the leave-demos-out evaluation (at least 2; capped at the number of
@@ -81,6 +89,7 @@ impl Default for FitConfig {
             learning_rate: 1e-3,
             entropy_weight: 0.0,
             weight_decay: 1e-4,
+            reward_penalty: 1e-3,
             max_grad_norm: 10.0,
             folds: 5,
             seed: 0,
@@ -110,6 +119,7 @@ impl FitConfig {
             ("learning_rate", self.learning_rate),
             ("entropy_weight", self.entropy_weight),
             ("weight_decay", self.weight_decay),
+            ("reward_penalty", self.reward_penalty),
             ("max_grad_norm", self.max_grad_norm),
         ] {
             if !v.is_finite() || v < 0.0 {
@@ -316,6 +326,7 @@ pub fn fit_net(
     let n = rows.len();
     let inv_n = 1.0 / n as f32;
     let lam = cfg.entropy_weight;
+    let mu = cfg.reward_penalty;
     let mut adam = Adam::new(cfg.learning_rate);
     let mut dz = Mat::<f32>::zeros(n, data.n_actions);
     let mut loss = f64::NAN;
@@ -340,7 +351,23 @@ pub fn fit_net(
                 nll += lse[i].1 - f64::from(z[(i, a)]);
             }
             let mean_h = ent.iter().sum::<f64>() / n as f64;
-            loss = nll / n as f64 - f64::from(lam) * mean_h;
+            // Per-row mean of the outputs, for the centred-reward penalty.
+            let mut zmean = vec![0.0f64; n];
+            let mut sq = 0.0f64;
+            if mu > 0.0 {
+                for j in 0..z.ncols() {
+                    for (m, &v) in zmean.iter_mut().zip(crate::nn::ops::col(z, j)) {
+                        *m += f64::from(v);
+                    }
+                }
+                zmean.iter_mut().for_each(|m| *m /= z.ncols() as f64);
+                for j in 0..z.ncols() {
+                    for (m, &v) in zmean.iter().zip(crate::nn::ops::col(z, j)) {
+                        sq += (f64::from(v) - m).powi(2);
+                    }
+                }
+            }
+            loss = nll / n as f64 - f64::from(lam) * mean_h + 0.5 * f64::from(mu) * sq / n as f64;
             if !loss.is_finite() {
                 return Err(IrlError::Diverged {
                     branch: label.to_string(),
@@ -355,7 +382,10 @@ pub fn fit_net(
                     let logp = f64::from(zc[i]) - lse[i].1;
                     let p = logp.exp();
                     let y = if acts[i] == j { 1.0 } else { 0.0 };
-                    let g = (p - y) + f64::from(lam) * p * (logp + ent[i]);
+                    // ∂/∂z of ½ Σ_a (z_a − z̄)² is (z_j − z̄) (the centring sums to zero).
+                    let g = (p - y)
+                        + f64::from(lam) * p * (logp + ent[i])
+                        + f64::from(mu) * (f64::from(zc[i]) - zmean[i]);
                     dc[i] = g as f32 * inv_n;
                 }
             }

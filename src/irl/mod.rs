@@ -35,7 +35,8 @@ pub use reward::{IrlReward, SHAPING_ALPHA, ShapedReward};
 
 /// The loss of [`fit`], as recorded in the model JSON.
 pub const OBJECTIVE: &str = "minimise mean_i[-log pi(a_i|s_i)] - entropy_weight * \
-    mean_i[H(pi(.|s_i))] + weight_decay/2 * sum ||W||^2, pi = softmax over the 81 actions of \
+    mean_i[H(pi(.|s_i))] + reward_penalty/2 * mean_i[sum_a Rc(s_i,a)^2] + weight_decay/2 * \
+    sum ||W||^2 (Rc = R centred over actions), pi = softmax over the 81 actions of \
     R(s,.) = net(s) (paper Eqs. 1-3; per-state MaxEnt IRL); full-batch Adam, one iteration = \
     one step on all of the branch's demonstrated (obs, action) pairs";
 

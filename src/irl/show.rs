@@ -219,15 +219,9 @@ pub fn viridis(t: f64) -> Rgb {
 /// range), the branch's demonstrated guidewire tip paths and the target.
 pub fn map_scene(anatomy: &Anatomy, model: &IrlModel, map: &RewardMap, demos: &[Demo]) -> Scene {
     let mut scene = Scene::anatomy(anatomy);
-    let means: Vec<String> = map
-        .region_means
-        .iter()
-        .map(|(r, v)| format!("{} {v:.2}", r.to_uppercase()))
-        .collect();
     scene.title = format!(
-        "IRL reward, {} model: max over actions of R(s,a) (mean on {})",
-        model.meta.branch.to_uppercase(),
-        means.join(", ")
+        "IRL reward ({}): max over actions of R(s,a)",
+        model.meta.branch.to_uppercase()
     );
     let (lo, hi) = map
         .samples
