@@ -66,6 +66,7 @@ pub struct RewardMap {
 }
 
 /// The observation of a device on the centreline with its tip at arc `s` of `branch`.
+#[allow(clippy::too_many_arguments)]
 fn observation(
     anatomy: &Anatomy,
     norm: &Normaliser,
