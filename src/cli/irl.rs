@@ -73,7 +73,14 @@ pub fn fit(a: &FitArgs) -> anyhow::Result<()> {
     let uacc = 100.0 * fit::uniform_accuracy(demo::N_ACTIONS);
     println!(
         "\n{:<6} {:>5} {:>6} {:>10} {:>10} {:>11} {:>11} {:>9}",
-        "branch", "demos", "steps", "train NLL", "train acc", "held-out NLL", "held-out acc", "time (s)"
+        "branch",
+        "demos",
+        "steps",
+        "train NLL",
+        "train acc",
+        "held-out NLL",
+        "held-out acc",
+        "time (s)"
     );
     for m in &models {
         let x = &m.meta.metrics;

@@ -65,7 +65,10 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
         }
         cfg.validate(a.config)?;
         let dir = a.run_dir.map(Path::to_path_buf).unwrap_or_else(|| {
-            PathBuf::from(format!("runs/{}-{}-seed{}", cfg.reward, cfg.tracking, cfg.sac.seed))
+            PathBuf::from(format!(
+                "runs/{}-{}-seed{}",
+                cfg.reward, cfg.tracking, cfg.sac.seed
+            ))
         });
         (cfg, dir)
     };
@@ -87,7 +90,8 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> "),
     );
-    let mut observer = |e: &Event| match e {
+    let mut observer = |e: &Event| {
+        match e {
         Event::Progress(p) => {
             bar.set_position(p.step.min(p.total_steps));
             let last = p
@@ -110,6 +114,7 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             if r.best { "  (best)" } else { "" },
             r.eval_wall_s
         )),
+    }
     };
     let rep = train_run(&cfg, &run_dir, a.resume, &mut observer)?;
     bar.finish_and_clear();
@@ -128,7 +133,8 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             "best evaluation @ {} exploration steps: success rate {:.1} %, procedure time {}, path ratio {:.1} %",
             b.step,
             b.success_rate_pct,
-            b.procedure_time_s.map_or("-".into(), |p| format!("{p:.1} s")),
+            b.procedure_time_s
+                .map_or("-".into(), |p| format!("{p:.1} s")),
             b.path_ratio_pct
         );
     }
@@ -181,9 +187,14 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         println!(
             "  procedure time  {}",
             s.procedure_time_s
-                .map_or("- (no success)".into(), |p| format!("{p:.1} s (mean over successes)"))
+                .map_or("- (no success)".into(), |p| format!(
+                    "{p:.1} s (mean over successes)"
+                ))
         );
-        println!("  path ratio      {:.1} % (mean over all episodes)", s.path_ratio_pct);
+        println!(
+            "  path ratio      {:.1} % (mean over all episodes)",
+            s.path_ratio_pct
+        );
         println!("  per target (successes / episodes, mean path ratio):");
         for t in mtnav::train::eval_targets(&env) {
             let eps: Vec<_> = s.episodes.iter().filter(|e| e.target == t).collect();
@@ -192,14 +203,22 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             }
             let ok = eps.iter().filter(|e| e.success).count();
             let pr = eps.iter().map(|e| e.path_ratio).sum::<f64>() / eps.len() as f64;
-            println!("    {:<12} {ok}/{}  {:.1} %", t.to_string(), eps.len(), 100.0 * pr);
+            println!(
+                "    {:<12} {ok}/{}  {:.1} %",
+                t.to_string(),
+                eps.len(),
+                100.0 * pr
+            );
         }
     }
     if let Some(path) = a.plot {
         let anatomy = env.anatomy().clone();
         let first = &s.episodes[0].target;
         let mut scene = Scene::anatomy(&anatomy);
-        let name = a.policy.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned());
+        let name = a
+            .policy
+            .file_name()
+            .map_or(String::new(), |n| n.to_string_lossy().into_owned());
         scene.title = format!("{name}: tips to {first}");
         for e in s.episodes.iter().filter(|e| &e.target == first) {
             for (d, c, name, width) in [

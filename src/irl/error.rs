@@ -71,9 +71,7 @@ pub enum IrlError {
     },
     /// The environment the reward is used in observes something else than the model was
     /// fitted on.
-    #[error(
-        "{path}: the model was fitted on {field} = {model}, but the environment has {env}"
-    )]
+    #[error("{path}: the model was fitted on {field} = {model}, but the environment has {env}")]
     EnvMismatch {
         path: PathBuf,
         field: String,

@@ -282,7 +282,9 @@ impl Accum {
 
 /// `[rows, dim]` matrix of the selected observations.
 fn gather(data: &Dataset, rows: &[usize]) -> Mat<f32> {
-    Mat::from_fn(rows.len(), data.dim, |i, j| data.obs[rows[i] * data.dim + j])
+    Mat::from_fn(rows.len(), data.dim, |i, j| {
+        data.obs[rows[i] * data.dim + j]
+    })
 }
 
 /// Per row of `z` (`[n, A]`, column-major): `(max, log Σ exp)`.

@@ -58,7 +58,13 @@ pub fn fit_demos(
     Ok(models)
 }
 
-fn model_of(set: &DemoSet, bd: &BranchData, cfg: &FitConfig, fit: BranchFit, secs: f64) -> IrlModel {
+fn model_of(
+    set: &DemoSet,
+    bd: &BranchData,
+    cfg: &FitConfig,
+    fit: BranchFit,
+    secs: f64,
+) -> IrlModel {
     let sizes = fit.net.sizes();
     let meta = IrlModelMeta {
         format: model::MODEL_FORMAT.into(),

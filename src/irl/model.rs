@@ -21,8 +21,8 @@ use crate::demo::{ACTION_SET_ID, ActionId, N_ACTIONS};
 use crate::env::{ObsLayout, Tracking};
 use crate::nn::{self, Activation, Mlp};
 
-use super::fit::{FitConfig, Metrics};
 use super::IrlError;
+use super::fit::{FitConfig, Metrics};
 
 /// Format id in every model JSON; [`IrlModel::load`] rejects any other.
 pub const MODEL_FORMAT: &str = "mtnav.irl.v1";

@@ -177,7 +177,11 @@ impl IrlReward {
                 );
             }
             if o.dim != layout.dim() {
-                return mismatch("observation dim", o.dim.to_string(), layout.dim().to_string());
+                return mismatch(
+                    "observation dim",
+                    o.dim.to_string(),
+                    layout.dim().to_string(),
+                );
             }
         }
         for r in regions {

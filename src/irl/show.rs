@@ -118,14 +118,15 @@ pub fn reward_map(
     let target = match &opts.target {
         Some(t) => t.clone(),
         None => {
-            let region = anatomy.region(&model.meta.branch).ok_or_else(|| {
-                IrlError::EnvMismatch {
-                    path: path.clone(),
-                    field: "branch".into(),
-                    model: model.meta.branch.clone(),
-                    env: format!("anatomy `{}` without that target region", anatomy.id),
-                }
-            })?;
+            let region =
+                anatomy
+                    .region(&model.meta.branch)
+                    .ok_or_else(|| IrlError::EnvMismatch {
+                        path: path.clone(),
+                        field: "branch".into(),
+                        model: model.meta.branch.clone(),
+                        env: format!("anatomy `{}` without that target region", anatomy.id),
+                    })?;
             let n = region.split(Split::Train).count();
             TargetRef::new(&model.meta.branch, Split::Train, n / 2)
         }
@@ -183,7 +184,10 @@ pub fn reward_map(
                 .filter(|m| m.branch == r.branch)
                 .map(|m| m.value)
                 .collect();
-            (r.name.clone(), v.iter().sum::<f64>() / v.len().max(1) as f64)
+            (
+                r.name.clone(),
+                v.iter().sum::<f64>() / v.len().max(1) as f64,
+            )
         })
         .collect();
     Ok(RewardMap {
@@ -205,7 +209,11 @@ pub fn viridis(t: f64) -> Rgb {
         (160, 218, 57),
         (253, 231, 37),
     ];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 } * (C.len() - 1) as f64;
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    } * (C.len() - 1) as f64;
     let i = (t.floor() as usize).min(C.len() - 2);
     let f = t - i as f64;
     let mix = |a: u8, b: u8| (f64::from(a) * (1.0 - f) + f64::from(b) * f).round() as u8;

@@ -35,7 +35,9 @@ pub enum DeviceError {
 }
 
 /// Reads and parses a TOML config file; errors name the file (and toml's message the key).
-pub(crate) fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<(T, String), DeviceError> {
+pub(crate) fn load_toml<T: serde::de::DeserializeOwned>(
+    path: &Path,
+) -> Result<(T, String), DeviceError> {
     let name = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|source| DeviceError::Io {
         path: name.clone(),

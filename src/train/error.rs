@@ -26,17 +26,17 @@ pub enum TrainError {
     #[error(
         "IRL models not available: run `mtnav irl fit demos/` (rewards irl and shaped need the IRL reward networks in {models_dir}; {cause})"
     )]
-    IrlUnavailable {
-        models_dir: PathBuf,
-        cause: String,
-    },
+    IrlUnavailable { models_dir: PathBuf, cause: String },
     #[error(transparent)]
     Rl(#[from] RlError),
     #[error(transparent)]
     Env(#[from] EnvError),
 }
 
-pub(crate) fn io(path: &std::path::Path, action: &'static str) -> impl FnOnce(std::io::Error) -> TrainError {
+pub(crate) fn io(
+    path: &std::path::Path,
+    action: &'static str,
+) -> impl FnOnce(std::io::Error) -> TrainError {
     let path = path.to_path_buf();
     move |source| TrainError::Io {
         path,

@@ -99,7 +99,13 @@ pub fn evaluate_heldout<A: Act + Sync + ?Sized>(
                     (k..episodes)
                         .step_by(threads)
                         .map(|i| {
-                            run_eval_episode(policy, &mut env, &targets[i % targets.len()], i, record_trajectories)
+                            run_eval_episode(
+                                policy,
+                                &mut env,
+                                &targets[i % targets.len()],
+                                i,
+                                record_trajectories,
+                            )
                         })
                         .collect::<Result<Vec<_>, _>>()
                 })

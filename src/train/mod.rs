@@ -17,7 +17,7 @@ pub mod trainer;
 
 pub use config::{RewardKind, TrainConfig};
 pub use error::TrainError;
-pub use eval::{EvalEpisode, EvalSummary, evaluate_heldout, eval_targets};
+pub use eval::{EvalEpisode, EvalSummary, eval_targets, evaluate_heldout};
 pub use reward::{SHAPING_ALPHA, load_irl, make_reward, make_reward_with};
 pub use rundir::{BestEval, CheckpointState};
-pub use trainer::{Event, EvalRecord, ProgressInfo, TrainReport, policy_snapshot, train_run};
+pub use trainer::{EvalRecord, Event, ProgressInfo, TrainReport, policy_snapshot, train_run};

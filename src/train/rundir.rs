@@ -25,9 +25,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use super::TrainError;
 use super::error::io;
 use super::eval::EvalSummary;
-use super::TrainError;
 use crate::anatomy::Anatomy;
 
 pub const TRAIN_CSV: &str = "train.csv";
@@ -39,7 +39,8 @@ pub const CONFIG_TOML: &str = "config.toml";
 pub const TRAIN_HEADER: &str = "step,episode,worker,target,return,length,success,path_ratio_pct,updates,q1_loss,q2_loss,policy_loss,alpha_loss,alpha,entropy,q_mean,steps_per_s,wall_s";
 pub const EVAL_HEADER: &str = "eval,step,wall_s,updates,episodes,success_rate_pct,procedure_time_s,path_ratio_pct,mean_return,eval_wall_s,best";
 pub const EVAL_TARGETS_HEADER: &str = "step,episode,target,success,steps,procedure_time_s,path_ratio_pct,return,max_contact_force_n,sim_error";
-pub const TRAJECTORY_HEADER: &str = "episode,target,success,t_s,gw_x,gw_y,gw_z,cath_x,cath_y,cath_z,gw_xp,gw_zp,cath_xp,cath_zp";
+pub const TRAJECTORY_HEADER: &str =
+    "episode,target,success,t_s,gw_x,gw_y,gw_z,cath_x,cath_y,cath_z,gw_xp,gw_zp,cath_xp,cath_zp";
 
 /// The best evaluation so far (the paper compares models at their best evaluation).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -83,7 +84,8 @@ pub const CHECKPOINT_FORMAT: &str = "mtnav-train-checkpoint-v1";
 /// Reads `run_dir/checkpoint.json`.
 pub fn read_checkpoint(run_dir: &Path) -> Result<CheckpointState, TrainError> {
     let p = run_dir.join(CHECKPOINT_JSON);
-    let text = std::fs::read_to_string(&p).map_err(io(&p, "cannot read the checkpoint (nothing to resume?)"))?;
+    let text = std::fs::read_to_string(&p)
+        .map_err(io(&p, "cannot read the checkpoint (nothing to resume?)"))?;
     let st: CheckpointState = serde_json::from_str(&text).map_err(|e| TrainError::RunDir {
         path: run_dir.to_path_buf(),
         msg: format!("{CHECKPOINT_JSON}: {e}"),
@@ -91,7 +93,10 @@ pub fn read_checkpoint(run_dir: &Path) -> Result<CheckpointState, TrainError> {
     if st.format != CHECKPOINT_FORMAT {
         return Err(TrainError::RunDir {
             path: run_dir.to_path_buf(),
-            msg: format!("{CHECKPOINT_JSON}: format `{}` (expected `{CHECKPOINT_FORMAT}`)", st.format),
+            msg: format!(
+                "{CHECKPOINT_JSON}: format `{}` (expected `{CHECKPOINT_FORMAT}`)",
+                st.format
+            ),
         });
     }
     Ok(st)
@@ -110,7 +115,10 @@ pub struct Logs {
 }
 
 fn open_append(path: &Path, header: &str) -> Result<BufWriter<File>, TrainError> {
-    let fresh = !path.exists() || std::fs::metadata(path).map(|m| m.len() == 0).unwrap_or(true);
+    let fresh = !path.exists()
+        || std::fs::metadata(path)
+            .map(|m| m.len() == 0)
+            .unwrap_or(true);
     let f = OpenOptions::new()
         .create(true)
         .append(true)
@@ -196,7 +204,9 @@ pub fn log_eval(
     s: &EvalSummary,
     best: bool,
 ) -> Result<(), TrainError> {
-    let pt = s.procedure_time_s.map_or(String::new(), |p| format!("{p:.3}"));
+    let pt = s
+        .procedure_time_s
+        .map_or(String::new(), |p| format!("{p:.3}"));
     writeln!(
         logs.eval,
         "{eval},{step},{wall_s:.1},{updates},{},{:.2},{pt},{:.2},{:.4},{:.1},{}",
@@ -229,7 +239,12 @@ pub fn log_eval(
 
 /// Writes the tip trajectories of an evaluation as CSV (atomic): one row per episode and
 /// time (reset = 0 s), tips in mm (simulation frame) and in image coordinates (x', z').
-pub fn write_trajectories(path: &Path, s: &EvalSummary, anatomy: &Anatomy, control_hz: f64) -> Result<(), TrainError> {
+pub fn write_trajectories(
+    path: &Path,
+    s: &EvalSummary,
+    anatomy: &Anatomy,
+    control_hz: f64,
+) -> Result<(), TrainError> {
     use std::fmt::Write as _;
     let mut out = String::new();
     out.push_str(TRAJECTORY_HEADER);
@@ -245,7 +260,16 @@ pub fn write_trajectories(path: &Path, s: &EvalSummary, anatomy: &Anatomy, contr
                 e.target,
                 u8::from(e.success),
                 k as f64 / control_hz,
-                gw[0], gw[1], gw[2], cath[0], cath[1], cath[2], g2[0], g2[1], c2[0], c2[1]
+                gw[0],
+                gw[1],
+                gw[2],
+                cath[0],
+                cath[1],
+                cath[2],
+                g2[0],
+                g2[1],
+                c2[0],
+                c2[1]
             );
         }
     }
@@ -257,5 +281,7 @@ pub fn write_trajectories(path: &Path, s: &EvalSummary, anatomy: &Anatomy, contr
 
 /// `runs/NAME/trajectories/eval-STEP.csv`.
 pub fn trajectory_path(run_dir: &Path, step: u64) -> PathBuf {
-    run_dir.join("trajectories").join(format!("eval-{step:09}.csv"))
+    run_dir
+        .join("trajectories")
+        .join(format!("eval-{step:09}.csv"))
 }

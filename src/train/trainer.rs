@@ -115,7 +115,8 @@ pub fn train_run(
     } else {
         if ckpt_path.exists() || run_dir.join(rundir::TRAIN_CSV).exists() {
             return Err(rd_err(
-                "already holds a run: pass --resume to continue it, or choose another --run-dir".into(),
+                "already holds a run: pass --resume to continue it, or choose another --run-dir"
+                    .into(),
             ));
         }
         None
@@ -130,11 +131,15 @@ pub fn train_run(
     env.set_reset_split(Split::Train)?;
     let eval_env = env.clone();
 
-    std::fs::create_dir_all(run_dir.join("checkpoints")).map_err(io(run_dir, "cannot create the run directory"))?;
+    std::fs::create_dir_all(run_dir.join("checkpoints"))
+        .map_err(io(run_dir, "cannot create the run directory"))?;
     if let Some(st) = &state {
         rundir::truncate_after(run_dir, st.step)?;
     } else {
-        rundir::write_atomic(&run_dir.join(rundir::CONFIG_TOML), config_text(cfg).as_bytes())?;
+        rundir::write_atomic(
+            &run_dir.join(rundir::CONFIG_TOML),
+            config_text(cfg).as_bytes(),
+        )?;
         let env_text = toml::to_string(&env_cfg).unwrap_or_default();
         rundir::write_atomic(&run_dir.join("env.toml"), env_text.as_bytes())?;
     }
@@ -162,7 +167,9 @@ pub fn train_run(
         start: Instant::now(),
         eval_time: 0.0,
         next_eval: state.as_ref().map_or(cfg.sac.eval_every, |s| s.next_eval),
-        next_checkpoint: state.as_ref().map_or(cfg.checkpoint_every, |s| s.next_checkpoint),
+        next_checkpoint: state
+            .as_ref()
+            .map_or(cfg.checkpoint_every, |s| s.next_checkpoint),
         best: state.as_ref().and_then(|s| s.best.clone()),
         last_success: state.as_ref().and_then(|s| s.last_success_rate_pct),
         last_eval_step: state.as_ref().and_then(|s| s.last_eval_step),
@@ -177,7 +184,11 @@ pub fn train_run(
     };
     learner.window.push_back((0.0, step0));
     let mut explore_rng = StdRng::seed_from_u64(cfg.sac.seed ^ 0x00E1_9A0E ^ step0);
-    let random_until = if state.is_some() { 0 } else { cfg.sac.heatup_steps };
+    let random_until = if state.is_some() {
+        0
+    } else {
+        cfg.sac.heatup_steps
+    };
 
     if learner.step < cfg.sac.total_steps {
         if cfg.workers == 0 {
@@ -260,7 +271,15 @@ struct LossAcc {
 
 impl LossAcc {
     fn add(&mut self, l: &Losses) {
-        let v = [l.q1_loss, l.q2_loss, l.policy_loss, l.alpha_loss, l.alpha, l.entropy, l.q_mean];
+        let v = [
+            l.q1_loss,
+            l.q2_loss,
+            l.policy_loss,
+            l.alpha_loss,
+            l.alpha,
+            l.entropy,
+            l.q_mean,
+        ];
         for (s, x) in self.sum.iter_mut().zip(v) {
             *s += f64::from(x);
         }
@@ -271,7 +290,11 @@ impl LossAcc {
             ",,,,,,".to_string()
         } else {
             let n = f64::from(self.n);
-            self.sum.iter().map(|s| format!("{:.6}", s / n)).collect::<Vec<_>>().join(",")
+            self.sum
+                .iter()
+                .map(|s| format!("{:.6}", s / n))
+                .collect::<Vec<_>>()
+                .join(",")
         };
         *self = LossAcc::default();
         out
@@ -329,7 +352,13 @@ impl Learner {
 
     fn update_once(&mut self) {
         let c = &self.cfg.sac;
-        self.replay.sample(c.batch_size, c.seq_len, c.burn_in, &mut self.sample_rng, &mut self.batch);
+        self.replay.sample(
+            c.batch_size,
+            c.seq_len,
+            c.burn_in,
+            &mut self.sample_rng,
+            &mut self.batch,
+        );
         let l = self.sac.update(&self.batch);
         self.losses.add(&l);
         self.session_updates += 1;
@@ -389,7 +418,10 @@ impl Learner {
         )
         .map_err(io(&self.run_dir.join(rundir::TRAIN_CSV), "cannot write"))?;
         // One row per few seconds: flush so `tail -f train.csv` follows the run.
-        self.logs.train.flush().map_err(io(&self.run_dir.join(rundir::TRAIN_CSV), "cannot write"))?;
+        self.logs
+            .train
+            .flush()
+            .map_err(io(&self.run_dir.join(rundir::TRAIN_CSV), "cannot write"))?;
         observer(&Event::Progress(ProgressInfo {
             step: self.step,
             total_steps: self.cfg.sac.total_steps,
@@ -444,18 +476,33 @@ impl Learner {
                 path_ratio_pct: s.path_ratio_pct,
                 wall_s: wall,
             };
-            self.sac.save_policy(&self.run_dir.join("best.safetensors"))?;
+            self.sac
+                .save_policy(&self.run_dir.join("best.safetensors"))?;
             let json = serde_json::to_string_pretty(&b).unwrap_or_default();
             rundir::write_atomic(&self.run_dir.join("best_eval.json"), json.as_bytes())?;
             self.best = Some(b);
         }
-        rundir::log_eval(&mut self.logs, &self.run_dir, self.evals, self.step, wall, self.sac.updates, &s, is_best)?;
+        rundir::log_eval(
+            &mut self.logs,
+            &self.run_dir,
+            self.evals,
+            self.step,
+            wall,
+            self.sac.updates,
+            &s,
+            is_best,
+        )?;
         if self.cfg.trajectories {
             let hz = self.eval_env.sim().config().control_hz;
             let p = rundir::trajectory_path(&self.run_dir, self.step);
             rundir::write_trajectories(&p, &s, self.eval_env.anatomy(), hz)?;
             if is_best {
-                rundir::write_trajectories(&self.run_dir.join("best_trajectories.csv"), &s, self.eval_env.anatomy(), hz)?;
+                rundir::write_trajectories(
+                    &self.run_dir.join("best_trajectories.csv"),
+                    &s,
+                    self.eval_env.anatomy(),
+                    hz,
+                )?;
             }
         }
         self.last_success = Some(s.success_rate_pct);
@@ -501,7 +548,9 @@ impl Learner {
         let json = serde_json::to_string_pretty(&st).unwrap_or_default();
         rundir::write_atomic(&self.run_dir.join(rundir::CHECKPOINT_JSON), json.as_bytes())?;
         if let Ok(rd) = std::fs::read_dir(self.run_dir.join("checkpoints")) {
-            let keep = Path::new(&rel).file_stem().map(|s| s.to_string_lossy().into_owned());
+            let keep = Path::new(&rel)
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned());
             for e in rd.flatten() {
                 let p = e.path();
                 let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned());
@@ -519,7 +568,8 @@ impl Learner {
         if self.last_eval_step != Some(self.step) {
             self.evaluate(observer)?;
         }
-        self.sac.save_policy(&self.run_dir.join("final.safetensors"))?;
+        self.sac
+            .save_policy(&self.run_dir.join("final.safetensors"))?;
         self.checkpoint()
     }
 
@@ -557,7 +607,8 @@ impl Learner {
                     pa
                 };
                 let st = env.step(&a);
-                self.replay.push(&a, st.reward as f32, &st.obs, st.terminated, st.truncated);
+                self.replay
+                    .push(&a, st.reward as f32, &st.obs, st.terminated, st.truncated);
                 self.step += 1;
                 ep.act.extend_from_slice(&a);
                 ep.rew.push(st.reward as f32);
@@ -602,7 +653,8 @@ impl Learner {
                 let mut env = env.clone();
                 let shared = &shared;
                 s.spawn(move || {
-                    let rng = StdRng::seed_from_u64(seed ^ 0x00E1_9A0E ^ step0 ^ ((k as u64 + 1) << 40));
+                    let rng =
+                        StdRng::seed_from_u64(seed ^ 0x00E1_9A0E ^ step0 ^ ((k as u64 + 1) << 40));
                     worker(k, &mut env, shared, tx, rng);
                 });
             }
@@ -622,7 +674,8 @@ impl Learner {
     ) -> Result<(), TrainError> {
         // The learner may lag the update-to-data ratio by at most one episode's worth of
         // updates before it stops taking episodes (the workers then block on the channel).
-        let lag = (self.eval_env.config().max_steps as f64 * self.cfg.sac.update_to_data).ceil() as u64;
+        let lag =
+            (self.eval_env.config().max_steps as f64 * self.cfg.sac.update_to_data).ceil() as u64;
         loop {
             let owed = self.owed_updates();
             let msg = if owed > lag {
@@ -666,7 +719,13 @@ struct Shared {
 }
 
 /// A rollout worker: whole episodes with the latest policy snapshot, until `stop`.
-fn worker(k: usize, env: &mut MtEnv, shared: &Shared, tx: SyncSender<EpisodeData>, mut rng: StdRng) {
+fn worker(
+    k: usize,
+    env: &mut MtEnv,
+    shared: &Shared,
+    tx: SyncSender<EpisodeData>,
+    mut rng: StdRng,
+) {
     let ad = env.act_dim();
     while !shared.stop.load(Ordering::Relaxed) {
         let policy = match shared.policy.lock() {
@@ -697,11 +756,12 @@ fn worker(k: usize, env: &mut MtEnv, shared: &Shared, tx: SyncSender<EpisodeData
                 return;
             }
             let pa = policy.act(&obs, &mut state, false, &mut rng);
-            let a: Vec<f32> = if shared.started.fetch_add(1, Ordering::Relaxed) < shared.random_until {
-                (0..ad).map(|_| rng.random_range(-1.0f32..=1.0)).collect()
-            } else {
-                pa
-            };
+            let a: Vec<f32> =
+                if shared.started.fetch_add(1, Ordering::Relaxed) < shared.random_until {
+                    (0..ad).map(|_| rng.random_range(-1.0f32..=1.0)).collect()
+                } else {
+                    pa
+                };
             let st = env.step(&a);
             ep.act.extend_from_slice(&a);
             ep.rew.push(st.reward as f32);
