@@ -277,7 +277,10 @@ fn save_load_round_trip_gives_identical_rewards() {
     ] {
         assert!(json.get(key).is_some(), "missing {key}");
     }
-    assert_eq!(json["architecture"]["sizes"], serde_json::json!([18, 64, 64, 64, 81]));
+    assert_eq!(
+        json["architecture"]["sizes"],
+        serde_json::json!([18, 64, 64, 64, 81])
+    );
     assert_eq!(json["action_set"], demo::ACTION_SET_ID);
     assert_eq!(json["observation"]["tracking"], "single");
     // Centred per state.
@@ -311,8 +314,13 @@ fn irl_reward_checks_the_environment_layout() {
     let dir = scratch("layout");
     let models = quick_models(&dir);
     let r = IrlReward::from_models(models).unwrap();
-    r.check("kcl-mt", &ObsLayout::new(Tracking::Single, 3), 2.0, ["lica", "rica"])
-        .unwrap();
+    r.check(
+        "kcl-mt",
+        &ObsLayout::new(Tracking::Single, 3),
+        2.0,
+        ["lica", "rica"],
+    )
+    .unwrap();
     let e = r
         .check("kcl-mt", &ObsLayout::new(Tracking::Dual, 3), 2.0, ["lica"])
         .unwrap_err();
@@ -367,7 +375,10 @@ fn shaped_reward_is_dense_plus_alpha_irl_on_a_known_transition() {
     let expected_r2 = rica.reward(&step.obs, a).unwrap();
     let mut r2 = irl.clone();
     let got_r2 = r2.reward(&ctx);
-    assert!((got_r2 - expected_r2).abs() < 1e-9, "{got_r2} vs {expected_r2}");
+    assert!(
+        (got_r2 - expected_r2).abs() < 1e-9,
+        "{got_r2} vs {expected_r2}"
+    );
     // R2 reads the observation the action was taken from, with the target region's model.
     let lica = irl.model("lica").unwrap();
     assert_ne!(got_r2, lica.reward(&step.obs, a).unwrap());
@@ -391,7 +402,11 @@ fn shaped_reward_is_dense_plus_alpha_irl_on_a_known_transition() {
     let t3 = env.step_checked(&act).unwrap();
     let t1 = dense_env.step_checked(&act).unwrap();
     let obs0: Vec<f32> = o0.iter().map(|&v| v as f32).collect();
-    let r2 = irl.model("lica").unwrap().reward(&obs0, nearest(&act)).unwrap();
+    let r2 = irl
+        .model("lica")
+        .unwrap()
+        .reward(&obs0, nearest(&act))
+        .unwrap();
     assert!(
         (t3.reward - (t1.reward + 0.001 * r2)).abs() < 1e-12,
         "{} vs {} + 0.001·{r2}",
@@ -441,13 +456,19 @@ fn another_action_set_anatomy_or_obs_dim_is_an_error_naming_the_file() {
     demos[3].meta.action_set = "someone.else.v9".into();
     let e = from_demos(&demos).unwrap_err();
     let msg = e.to_string();
-    assert!(msg.contains("action_set") && msg.contains("someone.else.v9"), "{msg}");
+    assert!(
+        msg.contains("action_set") && msg.contains("someone.else.v9"),
+        "{msg}"
+    );
     assert!(msg.contains(&demos[3].path.display().to_string()), "{msg}");
 
     let mut demos = good.clone();
     demos[12].meta.anatomy_id = "other-anatomy".into();
     let msg = from_demos(&demos).unwrap_err().to_string();
-    assert!(msg.contains("anatomy_id") && msg.contains("other-anatomy"), "{msg}");
+    assert!(
+        msg.contains("anatomy_id") && msg.contains("other-anatomy"),
+        "{msg}"
+    );
     assert!(msg.contains(&demos[12].path.display().to_string()), "{msg}");
 
     let mut demos = good.clone();
@@ -460,7 +481,10 @@ fn another_action_set_anatomy_or_obs_dim_is_an_error_naming_the_file() {
     let mut demos = good.clone();
     demos[7].steps[4].obs.pop();
     let msg = from_demos(&demos).unwrap_err().to_string();
-    assert!(msg.contains("step 5: obs") && msg.contains("17 values"), "{msg}");
+    assert!(
+        msg.contains("step 5: obs") && msg.contains("17 values"),
+        "{msg}"
+    );
 
     let mut demos = good.clone();
     demos[7].steps[2].obs[0] = f32::NAN;
@@ -483,13 +507,23 @@ fn write_with_action_set(path: &Path, d: &Demo, action_set: &str) {
     .unwrap();
     let none = BTreeMap::new();
     let s = w
-        .add_schema(demo::SCHEMA_STEP.0, "jsonschema", demo::SCHEMA_STEP.1.as_bytes())
+        .add_schema(
+            demo::SCHEMA_STEP.0,
+            "jsonschema",
+            demo::SCHEMA_STEP.1.as_bytes(),
+        )
         .unwrap();
     let c = w.add_channel(s, demo::TOPIC_STEP, "json", &none).unwrap();
     let ss = w
-        .add_schema(demo::SCHEMA_SUMMARY.0, "jsonschema", demo::SCHEMA_SUMMARY.1.as_bytes())
+        .add_schema(
+            demo::SCHEMA_SUMMARY.0,
+            "jsonschema",
+            demo::SCHEMA_SUMMARY.1.as_bytes(),
+        )
         .unwrap();
-    let cs = w.add_channel(ss, demo::TOPIC_SUMMARY, "json", &none).unwrap();
+    let cs = w
+        .add_channel(ss, demo::TOPIC_SUMMARY, "json", &none)
+        .unwrap();
     let mut meta = d.meta.clone();
     meta.action_set = action_set.into();
     let mut md = BTreeMap::new();
@@ -576,9 +610,16 @@ fn reward_map_covers_every_branch_and_draws() {
     let anatomy = mtnav::anatomy::Anatomy::load(Path::new("configs/anatomy/kcl-mt.toml")).unwrap();
     let m = &models[0];
     let map = mtnav::irl::show::reward_map(&anatomy, m, &Default::default()).unwrap();
-    assert!(map.samples.iter().all(|s| s.value.is_finite() && s.value >= 0.0));
+    assert!(
+        map.samples
+            .iter()
+            .all(|s| s.value.is_finite() && s.value >= 0.0)
+    );
     for b in 0..anatomy.branches.len() {
-        assert!(map.samples.iter().any(|s| s.branch == b), "branch {b} not sampled");
+        assert!(
+            map.samples.iter().any(|s| s.branch == b),
+            "branch {b} not sampled"
+        );
     }
     assert_eq!(map.target.region, m.meta.branch);
     assert_eq!(map.region_means.len(), 2);

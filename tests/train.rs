@@ -64,7 +64,11 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
         }
     })
     .unwrap();
-    assert!(rep.steps >= 400 && rep.steps < 400 + 60, "steps {}", rep.steps);
+    assert!(
+        rep.steps >= 400 && rep.steps < 400 + 60,
+        "steps {}",
+        rep.steps
+    );
     assert!(rep.updates > 0, "the learner updated");
     assert!(evals >= 2, "evaluations: {evals}");
     for f in [
@@ -86,7 +90,11 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
     let st: CheckpointState = rundir::read_checkpoint(&run).unwrap();
     assert_eq!(st.step, rep.steps);
     assert!(run.join(&st.weights).exists());
-    assert_eq!(std::fs::read_dir(run.join("checkpoints")).unwrap().count(), 2, "one checkpoint kept (+ json)");
+    assert_eq!(
+        std::fs::read_dir(run.join("checkpoints")).unwrap().count(),
+        2,
+        "one checkpoint kept (+ json)"
+    );
     let train1 = csv_rows(&run.join("train.csv"));
     assert_eq!(train1.last().unwrap()[0].parse::<u64>().unwrap(), rep.steps);
     let eval1 = csv_rows(&run.join("eval.csv"));
@@ -99,13 +107,19 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
 
     // Simulate a kill -9 after the checkpoint: a row logged later must not survive resume.
     use std::io::Write;
-    let mut f = std::fs::OpenOptions::new().append(true).open(run.join("train.csv")).unwrap();
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(run.join("train.csv"))
+        .unwrap();
     writeln!(f, "999999,99,0,lica:train:0,0,1,0,0,0,,,,,,,,0,0").unwrap();
     drop(f);
 
     // Resume from the run's own config with a larger total.
     let mut resumed = TrainConfig::load(&run.join("config.toml")).unwrap();
-    assert_eq!(resumed.sac, cfg.sac, "config.toml holds the resolved config");
+    assert_eq!(
+        resumed.sac, cfg.sac,
+        "config.toml holds the resolved config"
+    );
     resumed.sac.total_steps = 700;
     cfg.sac.total_steps = 700;
     let rep2 = train_run(&resumed, &run, true, &mut |_| {}).unwrap();
@@ -116,11 +130,21 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
     assert_eq!((st2.step, st2.sessions), (rep2.steps, 2));
     let train2 = csv_rows(&run.join("train.csv"));
     assert!(train2.len() > train1.len());
-    assert_eq!(&train2[..train1.len()], &train1[..], "rows before the checkpoint kept");
+    assert_eq!(
+        &train2[..train1.len()],
+        &train1[..],
+        "rows before the checkpoint kept"
+    );
     let steps: Vec<u64> = train2.iter().map(|r| r[0].parse().unwrap()).collect();
-    assert!(steps.windows(2).all(|w| w[0] < w[1]), "step column increases: {steps:?}");
+    assert!(
+        steps.windows(2).all(|w| w[0] < w[1]),
+        "step column increases: {steps:?}"
+    );
     let episodes: Vec<u64> = train2.iter().map(|r| r[1].parse().unwrap()).collect();
-    assert!(episodes.windows(2).all(|w| w[1] == w[0] + 1), "episode counter continues");
+    assert!(
+        episodes.windows(2).all(|w| w[1] == w[0] + 1),
+        "episode counter continues"
+    );
     assert!(csv_rows(&run.join("eval.csv")).len() > eval1.len());
 
     // The best policy evaluates on the held-out targets.
@@ -133,7 +157,11 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
     assert_eq!(s.episodes.len(), 3);
     let targets: Vec<String> = s.episodes.iter().map(|e| e.target.to_string()).collect();
     assert_eq!(targets, ["lica:test:0", "lica:test:1", "lica:test:2"]);
-    assert!(s.episodes.iter().all(|e| e.target.split == Split::Test && e.trajectory.len() == e.steps + 1));
+    assert!(
+        s.episodes
+            .iter()
+            .all(|e| e.target.split == Split::Test && e.trajectory.len() == e.steps + 1)
+    );
     assert!((0.0..=100.0).contains(&s.success_rate_pct));
     // Deterministic: the same numbers on one thread.
     let s1 = evaluate_heldout(&policy, &env, 3, 1, false).unwrap();
@@ -199,10 +227,17 @@ fn dense_reward_is_r1_on_known_transitions() {
         let tr = env.step_checked(a).unwrap();
         let after = tr.info.path_length_mm;
         let r1 = -0.005 - 0.001 * (after - before) + if tr.terminated { 1.0 } else { 0.0 };
-        assert!((tr.reward - r1).abs() < 1e-12, "step {k}: {} vs R1 {r1}", tr.reward);
+        assert!(
+            (tr.reward - r1).abs() < 1e-12,
+            "step {k}: {} vs R1 {r1}",
+            tr.reward
+        );
         before = after;
     }
-    assert!(env.info().path_length_mm < env.info().initial_path_length_mm, "the wire moved in");
+    assert!(
+        env.info().path_length_mm < env.info().initial_path_length_mm,
+        "the wire moved in"
+    );
 }
 
 #[test]
@@ -228,7 +263,12 @@ fn shaped_is_dense_plus_alpha_irl_and_irl_is_the_irl_reward() {
         assert_eq!(d.obs, s.obs, "same dynamics");
         let r2 = stub_value(a, k + 1);
         assert!((i.reward - r2).abs() < 1e-12, "irl = R2");
-        assert!((s.reward - (d.reward + 0.001 * r2)).abs() < 1e-12, "step {k}: shaped {} vs {} + 0.001 * {r2}", s.reward, d.reward);
+        assert!(
+            (s.reward - (d.reward + 0.001 * r2)).abs() < 1e-12,
+            "step {k}: shaped {} vs {} + 0.001 * {r2}",
+            s.reward,
+            d.reward
+        );
     }
 }
 
@@ -240,7 +280,10 @@ fn irl_and_shaped_without_models_are_a_clear_error() {
             panic!("{kind} without models must fail");
         };
         let msg = e.to_string();
-        assert!(msg.contains("IRL models not available: run `mtnav irl fit demos/`"), "{msg}");
+        assert!(
+            msg.contains("IRL models not available: run `mtnav irl fit demos/`"),
+            "{msg}"
+        );
     }
 }
 
