@@ -49,19 +49,8 @@ pub fn update_us(cfg: &SacConfig, fill: usize, warmup: usize, iters: usize) -> f
     let _ = obs;
     let mut agent = Sac::new(cfg, od, ad);
     let mut batch = SeqBatch::new();
-    for _ in 0..warmup {
-        replay.sample(
-            cfg.batch_size,
-            cfg.seq_len,
-            cfg.burn_in,
-            &mut rng,
-            &mut batch,
-        );
-        agent.update(&batch);
-    }
     // Sampling is part of each timed iteration (it is part of every real update).
-    let t = Instant::now();
-    for _ in 0..iters {
+    let mut update = || {
         replay.sample(
             cfg.batch_size,
             cfg.seq_len,
@@ -70,7 +59,10 @@ pub fn update_us(cfg: &SacConfig, fill: usize, warmup: usize, iters: usize) -> f
             &mut batch,
         );
         agent.update(&batch);
-    }
+    };
+    (0..warmup).for_each(|_| update());
+    let t = Instant::now();
+    (0..iters).for_each(|_| update());
     t.elapsed().as_secs_f64() * 1e6 / iters.max(1) as f64
 }
 

@@ -316,7 +316,6 @@ impl Simulator {
             self.s = self.sample();
             let (p, d) = (self.insertion, self.direction);
             self.rod.x = follow_curve(&old_x, &self.s, p, d);
-            self.update_material();
             // Predictor, beyond the old tip: extend along the tip tangent, sliding along the
             // wall where the extension would enter it (edge lengths stay exact).
             let old_tip = old_s.last().copied().unwrap_or(0.0);
@@ -329,7 +328,7 @@ impl Simulator {
                 let mut dir = (self.rod.x[j] - prev).try_normalize(1e-12).unwrap_or(d);
                 for _ in 0..3 {
                     let candidate = prev + dir * h;
-                    let q = self.lumen.query(&candidate, self.rod.radius[j]);
+                    let q = self.lumen.query(&candidate, self.contact_radius(self.s[j]));
                     if q.penetration <= 0.0 {
                         break;
                     }
@@ -443,6 +442,20 @@ impl Simulator {
         out
     }
 
+    /// Outer radius for wall contact at arc coordinate `s` (mm): the widest device present
+    /// there.
+    fn contact_radius(&self, s: f64) -> f64 {
+        let rad = [
+            self.devices[0].outer_radius(),
+            self.devices[1].outer_radius(),
+        ];
+        let r = (0..2)
+            .filter(|&i| s <= self.inserted[i] + 1e-9)
+            .map(|i| rad[i])
+            .fold(0.0, f64::max);
+        if r > 0.0 { r } else { rad[0].min(rad[1]) }
+    }
+
     /// Rest lengths, stiffness, radius and rest curvature of every node for the current
     /// sampling, inserted lengths and rotations.
     fn update_material(&mut self) {
@@ -450,10 +463,6 @@ impl Simulator {
         let ei = [
             self.devices[0].bending_stiffness(),
             self.devices[1].bending_stiffness(),
-        ];
-        let rad = [
-            self.devices[0].outer_radius(),
-            self.devices[1].outer_radius(),
         ];
         self.rod.fixed = 2;
         self.rod.rest_len = self.s.windows(2).map(|w| w[1] - w[0]).collect();
@@ -467,16 +476,10 @@ impl Simulator {
         for j in 0..n {
             let present = [0, 1].map(|i| self.s[j] <= self.inserted[i] + 1e-9);
             let stiff: f64 = (0..2).filter(|&i| present[i]).map(|i| ei[i]).sum();
-            let r = (0..2)
-                .filter(|&i| present[i])
-                .map(|i| rad[i])
-                .fold(0.0, f64::max);
             self.rod
                 .bend_stiffness
                 .push(if stiff > 0.0 { stiff } else { ei[0].min(ei[1]) });
-            self.rod
-                .radius
-                .push(if r > 0.0 { r } else { rad[0].min(rad[1]) });
+            self.rod.radius.push(self.contact_radius(self.s[j]));
             if j == 0 || j + 1 >= n {
                 self.rod.rest_kappa.push(Vec3::zeros());
                 continue;
@@ -499,11 +502,7 @@ impl Simulator {
                 }
             }
             kvec /= stiff.max(1e-12);
-            let voronoi = if j == 1 {
-                0.5 * self.rod.rest_len[1.min(n - 2)]
-            } else {
-                0.5 * (self.rod.rest_len[j - 1] + self.rod.rest_len[j])
-            };
+            let voronoi = self.rod.voronoi(j);
             let phi = voronoi * kvec.norm();
             let kb = if phi > 0.0 {
                 t.cross(&kvec).normalize() * (2.0 * (0.5 * phi).tan())
@@ -597,7 +596,7 @@ impl Simulator {
         self.normal_force.iter().copied().fold(0.0, f64::max)
     }
 
-    /// Signed distance of every node's surface beyond the wall (mm; > 0 = outside).
+    /// Largest distance by which a node's surface reaches beyond the wall (mm; > 0 = outside).
     pub fn max_wall_excursion(&self) -> f64 {
         self.rod
             .x

@@ -198,7 +198,7 @@ impl Rod {
     /// Length of rod a node's curvature stands for (mm): half of each adjacent edge; at the
     /// clamp (the last prescribed node) only the free side's half, since the edge before the
     /// clamp is a rigid ghost edge that only fixes the tangent.
-    fn voronoi(&self, j: usize) -> f64 {
+    pub(crate) fn voronoi(&self, j: usize) -> f64 {
         if self.fixed >= 2 && j == self.fixed - 1 {
             0.5 * self.rest_len[j]
         } else {
