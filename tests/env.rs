@@ -301,6 +301,27 @@ fn same_seed_gives_same_target_and_bit_identical_obs() {
 }
 
 #[test]
+fn the_guidewire_part_of_a_dual_observation_is_the_single_observation() {
+    let (mut dual, mut single) = (kcl(Tracking::Dual), kcl(Tracking::Single));
+    let target: TargetRef = "lica:train:3".parse().unwrap();
+    let mut od = dual.reset_to(&target, 7).unwrap();
+    let mut os = single.reset_to(&target, 7).unwrap();
+    let (ld, ls) = (dual.layout().clone(), single.layout().clone());
+    assert!(ld.covers(&ls) && !ls.covers(&ld));
+    assert_eq!(ls.project(&os, &ld), None);
+    let mut rng = StdRng::seed_from_u64(5);
+    for _ in 0..15 {
+        assert_eq!(ld.project(&od, &ls).unwrap(), os);
+        assert_eq!(ls.project(&os, &ls).unwrap(), os);
+        let a = random_action(&mut rng);
+        od = dual.step_checked(&a).unwrap().obs;
+        os = single.step_checked(&a).unwrap().obs;
+    }
+    // The catheter values are what the projection drops, and they moved.
+    assert_ne!(od[ld.device(1, false)], od[ld.device(1, true)]);
+}
+
+#[test]
 fn dense_reward_equals_r1_by_hand() {
     let mut env = kcl(Tracking::Single);
     let target: TargetRef = "lica:train:3".parse().unwrap();

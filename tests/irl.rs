@@ -321,11 +321,15 @@ fn irl_reward_checks_the_environment_layout() {
         ["lica", "rica"],
     )
     .unwrap();
+    // A guidewire (single) model reads the guidewire part of a dual observation ...
+    r.check("kcl-mt", &ObsLayout::new(Tracking::Dual, 3), 2.0, ["lica"])
+        .unwrap();
+    // ... but not another number of points per device.
     let e = r
-        .check("kcl-mt", &ObsLayout::new(Tracking::Dual, 3), 2.0, ["lica"])
+        .check("kcl-mt", &ObsLayout::new(Tracking::Dual, 2), 2.0, ["lica"])
         .unwrap_err();
     assert!(
-        matches!(&e, IrlError::EnvMismatch { field, .. } if field == "tracking"),
+        matches!(&e, IrlError::EnvMismatch { field, .. } if field == "tracking_points"),
         "{e}"
     );
     let e = r
@@ -336,6 +340,33 @@ fn irl_reward_checks_the_environment_layout() {
         .check("kcl-mt", &ObsLayout::new(Tracking::Single, 3), 2.0, ["lva"])
         .unwrap_err();
     assert!(e.to_string().contains("lva"), "{e}");
+}
+
+#[test]
+fn a_guidewire_model_rewards_the_guidewire_part_of_a_dual_observation() {
+    let dir = scratch("dual");
+    let r = IrlReward::from_models(quick_models(&dir)).unwrap();
+    let (single, dual) = (
+        ObsLayout::new(Tracking::Single, 3),
+        ObsLayout::new(Tracking::Dual, 3),
+    );
+    let obs: Vec<f64> = (0..dual.dim())
+        .map(|i| ((i * 37 % 23) as f64 / 11.5) - 1.0)
+        .collect();
+    let gw = dual.project(&obs, &single).unwrap();
+    let a = [0.9, -0.2, 0.5, 0.0];
+    let v = r.value_in("lica", &dual, &obs, &a);
+    assert_eq!(v, r.value("lica", &gw, &a));
+    assert_ne!(v, 0.0);
+    // Changing only catheter values leaves R2 unchanged; changing the guidewire's does not.
+    let mut cath = obs.clone();
+    for i in dual.device(1, false) {
+        cath[i] = -cath[i];
+    }
+    assert_eq!(r.value_in("lica", &dual, &cath, &a), v);
+    let mut wire = obs.clone();
+    wire[dual.device(0, false).start] += 0.5;
+    assert_ne!(r.value_in("lica", &dual, &wire, &a), v);
 }
 
 #[test]

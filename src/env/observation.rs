@@ -85,6 +85,32 @@ impl ObsLayout {
         let t = 2 * self.tracking_len() + 2;
         t..t + super::ACT_DIM
     }
+
+    /// Whether an observation of this layout holds everything `to` reads (the same points
+    /// per device and a superset of its devices), so [`ObsLayout::project`] can build it.
+    pub fn covers(&self, to: &ObsLayout) -> bool {
+        self.points == to.points && to.devices.iter().all(|d| self.devices.contains(d))
+    }
+
+    /// `obs` (of this layout) re-laid as `to` reads it: `to`'s devices' current and previous
+    /// tracking values, the target and the last action. E.g. the guidewire-only (single
+    /// tracking) observation inside a dual-tracking one. `None` unless
+    /// [`ObsLayout::covers`]`(to)` and `obs` has this layout's length.
+    pub fn project(&self, obs: &[f64], to: &ObsLayout) -> Option<Vec<f64>> {
+        if !self.covers(to) || obs.len() != self.dim() {
+            return None;
+        }
+        let mut out = Vec::with_capacity(to.dim());
+        for previous in [false, true] {
+            for d in &to.devices {
+                let slot = self.devices.iter().position(|x| x == d)?;
+                out.extend_from_slice(&obs[self.device(slot, previous)]);
+            }
+        }
+        out.extend_from_slice(&obs[self.target()]);
+        out.extend_from_slice(&obs[self.action()]);
+        Some(out)
+    }
 }
 
 /// Affine map of image coordinates (mm) onto `[−1, 1]²` by a projected extent.

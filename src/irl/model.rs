@@ -132,6 +132,14 @@ pub struct IrlModel {
 }
 
 impl IrlModel {
+    /// The observation layout the net reads (its tracking mode and points per device).
+    pub fn layout(&self) -> ObsLayout {
+        ObsLayout::new(
+            self.meta.observation.tracking,
+            self.meta.observation.tracking_points,
+        )
+    }
+
     /// Observation length the net reads.
     pub fn dim(&self) -> usize {
         self.meta.observation.dim

@@ -17,7 +17,11 @@ pub const SHAPING_ALPHA: f64 = 0.001;
 /// ([`IrlModel::reward`]) of the network of the target's region (`ctx.target.region`), at
 /// the observation the action was taken from (`ctx.obs_before`, as the demonstrations store
 /// it) and the discrete action nearest to the (clamped) continuous action
-/// ([`crate::demo::nearest`]). Cloning is cheap (the networks are shared).
+/// ([`crate::demo::nearest`]). The demonstrations are recorded with guidewire (single)
+/// tracking, so under dual tracking R2 reads the guidewire part of the observation
+/// ([`ObsLayout::project`]): the IRL reward is a function of the guidewire's state, the
+/// dense part of R3 and the agent's policy see both devices. Cloning is cheap (the networks
+/// are shared).
 ///
 /// Construct it with [`IrlReward::load`] / [`IrlReward::from_models`] and check it against the
 /// environment with [`IrlReward::check_env`] (or use [`IrlReward::load_for_env`]). A region
@@ -159,15 +163,17 @@ impl IrlReward {
             if m.meta.anatomy_id != anatomy_id {
                 return mismatch("anatomy", m.meta.anatomy_id.clone(), anatomy_id.into());
             }
-            if o.tracking.to_string() != tracking {
-                return mismatch("tracking", o.tracking.to_string(), tracking.into());
-            }
             if o.tracking_points != layout.points {
                 return mismatch(
                     "tracking_points",
                     o.tracking_points.to_string(),
                     layout.points.to_string(),
                 );
+            }
+            // A single-tracking (guidewire) model reads the guidewire part of a dual
+            // observation; a dual model cannot read a single one.
+            if !layout.covers(&m.layout()) {
+                return mismatch("tracking", o.tracking.to_string(), tracking.into());
             }
             if o.tracking_spacing_mm != spacing_mm {
                 return mismatch(
@@ -176,11 +182,11 @@ impl IrlReward {
                     spacing_mm.to_string(),
                 );
             }
-            if o.dim != layout.dim() {
+            if o.dim != m.layout().dim() {
                 return mismatch(
                     "observation dim",
                     o.dim.to_string(),
-                    layout.dim().to_string(),
+                    m.layout().dim().to_string(),
                 );
             }
         }
@@ -200,8 +206,9 @@ impl IrlReward {
         Ok(())
     }
 
-    /// R2 for a region, an observation (f64, as the environment builds it) and a continuous
-    /// action; 0 if the region has no model or the observation has another length.
+    /// R2 for a region, an observation in the model's layout (f64, as the environment
+    /// builds it) and a continuous action; 0 if the region has no model or the observation
+    /// has another length.
     pub fn value(&self, region: &str, obs: &[f64], action: &[f64; 4]) -> f64 {
         let Some(m) = self.model(region) else {
             return 0.0;
@@ -209,13 +216,36 @@ impl IrlReward {
         let obs: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
         m.reward(&obs, nearest(action)).unwrap_or(0.0)
     }
+
+    /// [`IrlReward::value`] for an observation of the environment's `layout`, re-laid as the
+    /// model reads it ([`ObsLayout::project`]: a guidewire model under dual tracking sees the
+    /// guidewire part); 0 if it cannot be.
+    pub fn value_in(
+        &self,
+        region: &str,
+        layout: &ObsLayout,
+        obs: &[f64],
+        action: &[f64; 4],
+    ) -> f64 {
+        let Some(m) = self.model(region) else {
+            return 0.0;
+        };
+        let model_layout = m.layout();
+        if *layout == model_layout {
+            return self.value(region, obs, action);
+        }
+        match layout.project(obs, &model_layout) {
+            Some(o) => self.value(region, &o, action),
+            None => 0.0,
+        }
+    }
 }
 
 impl Reward for IrlReward {
     fn reset(&mut self, _ctx: &RewardContext) {}
 
     fn reward(&mut self, ctx: &RewardContext) -> f64 {
-        self.value(&ctx.target.region, ctx.obs_before, ctx.action)
+        self.value_in(&ctx.target.region, ctx.layout, ctx.obs_before, ctx.action)
     }
 }
 
