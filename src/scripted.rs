@@ -196,3 +196,49 @@ impl ScriptedController {
         (angle * hz).clamp(-wmax, wmax)
     }
 }
+
+/// One scripted episode through the environment: the final info and both tips after reset
+/// and after every control step ([guidewire, catheter], mm, simulation frame).
+#[derive(Debug, Clone)]
+pub struct ScriptedEpisode {
+    pub info: crate::env::Info,
+    pub tips: Vec<[Vec3; 2]>,
+}
+
+/// Resets `env` to `target` with `seed` and lets the scripted expert (default parameters)
+/// drive both devices until the episode ends (`mtnav sim run`, the report's demonstrator).
+pub fn run_episode(
+    env: &mut crate::env::MtEnv,
+    target: &crate::env::TargetRef,
+    seed: u64,
+) -> Result<ScriptedEpisode, crate::env::EnvError> {
+    env.reset_to(target, seed)?;
+    let anatomy = env.anatomy().clone();
+    let (_, t) = target.resolve(&anatomy)?;
+    let mut ctl = ScriptedController::new(&anatomy, t.pos, ScriptedParams::default());
+    let limits = env.sim().config().clone();
+    let tips = |env: &crate::env::MtEnv| {
+        [
+            env.sim().tip(DeviceId::Guidewire),
+            env.sim().tip(DeviceId::Catheter),
+        ]
+    };
+    let mut out = vec![tips(env)];
+    loop {
+        let act = ctl.act(&anatomy, env.sim());
+        let a = [
+            act[0].translation_mm_s / limits.max_translation_mm_s,
+            act[0].rotation_rad_s / limits.max_rotation_rad_s,
+            act[1].translation_mm_s / limits.max_translation_mm_s,
+            act[1].rotation_rad_s / limits.max_rotation_rad_s,
+        ];
+        let tr = env.step_checked(&a)?;
+        out.push(tips(env));
+        if tr.terminated || tr.truncated {
+            return Ok(ScriptedEpisode {
+                info: tr.info,
+                tips: out,
+            });
+        }
+    }
+}

@@ -10,7 +10,6 @@ use serde_json::json;
 use mtnav::anatomy::Split;
 use mtnav::env::{MtEnv, TargetRef, Tracking};
 use mtnav::plot::{self, Line, Markers, Scene, Shape, colours};
-use mtnav::scripted::{ScriptedController, ScriptedParams};
 use mtnav::sim::DeviceId;
 
 /// Loads the environment config, optionally overriding the tracking mode.
@@ -106,32 +105,15 @@ pub fn run(
     }
     let target: TargetRef = target.parse()?;
     let mut env = load_env(env_config, None)?;
-    env.reset_to(&target, 0)?;
     let anatomy = env.anatomy().clone();
-    let (_, t) = target.resolve(&anatomy)?;
-    let mut ctl = ScriptedController::new(&anatomy, t.pos, ScriptedParams::default());
-    let limits = env.sim().config().clone();
-    let mut trail: [Vec<[f64; 2]>; 2] = [Vec::new(), Vec::new()];
-    let record = |env: &MtEnv, trail: &mut [Vec<[f64; 2]>; 2]| {
-        for d in DeviceId::BOTH {
-            trail[d.index()].push(anatomy.fluoro.project(&env.sim().tip(d)));
-        }
-    };
-    record(&env, &mut trail);
-    let info = loop {
-        let act = ctl.act(&anatomy, env.sim());
-        let a = [
-            act[0].translation_mm_s / limits.max_translation_mm_s,
-            act[0].rotation_rad_s / limits.max_rotation_rad_s,
-            act[1].translation_mm_s / limits.max_translation_mm_s,
-            act[1].rotation_rad_s / limits.max_rotation_rad_s,
-        ];
-        let tr = env.step_checked(&a)?;
-        record(&env, &mut trail);
-        if tr.terminated || tr.truncated {
-            break tr.info;
-        }
-    };
+    let ep = mtnav::scripted::run_episode(&mut env, &target, 0)?;
+    let info = ep.info;
+    let trail: [Vec<[f64; 2]>; 2] = std::array::from_fn(|d| {
+        ep.tips
+            .iter()
+            .map(|t| anatomy.fluoro.project(&t[d]))
+            .collect()
+    });
     if json_out {
         println!("{}", serde_json::to_string_pretty(&info)?);
     } else {
