@@ -17,6 +17,7 @@ pub mod lumen;
 pub mod nn;
 pub mod plot;
 pub mod record;
+pub mod report;
 pub mod rl;
 pub mod scripted;
 pub mod sim;

@@ -133,6 +133,64 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The paper's Tables 1 and 2 (with the paper's numbers beside ours, mean ± 95 % CI over
+    /// seeds, paired t-tests per held-out target) and Figs. 2-4 from run directories; writes
+    /// OUT/report.md and the figures. Incomplete or unreadable runs are listed and skipped.
+    Report {
+        /// A directory of run directories (e.g. runs/), or one run directory.
+        #[arg(default_value = "runs")]
+        runs: PathBuf,
+        /// Output directory.
+        #[arg(long, default_value = "report")]
+        out: PathBuf,
+        /// Figure format: png | svg.
+        #[arg(long, default_value = "png")]
+        format: String,
+        /// Held-out target of the trajectory figure (Fig. 3), region:test:index.
+        #[arg(long, default_value = "lica:test:0")]
+        target: String,
+        /// Environment config: anatomy and the demonstrator's environment (TOML).
+        #[arg(long, default_value = DEFAULT_ENV)]
+        env: PathBuf,
+        /// Label the report as a quick run (not results).
+        #[arg(long)]
+        quick: bool,
+    },
+    /// The main job in one command: IRL fit on the demonstrations, training of single-dense,
+    /// dual-dense, dual-irl and dual-shaped per seed, re-evaluation of each best policy on
+    /// the held-out targets, and the report. Re-running resumes / skips finished stages.
+    ///
+    /// Wall time on the shipped defaults (configs/train.toml: 500k exploration steps per
+    /// run, 4 runs per seed, one after another): training runs at ~50-160 exploration steps/s
+    /// on a 2-core machine, so about 1-3 h per run and roughly 4-12 h per seed in all (IRL
+    /// fit ~3 min, re-evaluations ~5 min per run). `--quick` finishes in a few minutes (tiny
+    /// step counts and small networks; a first look, not results).
+    Pipeline {
+        /// Tiny step counts and small networks (a few minutes; labelled as not results).
+        #[arg(long)]
+        quick: bool,
+        /// Output directory (default runs/pipeline, with --quick runs/pipeline-quick).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Seeds per configuration, comma-separated (several give 95 % CIs).
+        #[arg(long, value_delimiter = ',', default_value = "0")]
+        seeds: Vec<u64>,
+        /// Exploration steps per run (overrides the config's, and --quick's).
+        #[arg(long)]
+        steps: Option<u64>,
+        /// Training config (TOML).
+        #[arg(long, default_value = "configs/train.toml")]
+        config: PathBuf,
+        /// Environment config (TOML).
+        #[arg(long, default_value = DEFAULT_ENV)]
+        env: PathBuf,
+        /// Demonstrations for the IRL fit.
+        #[arg(long, default_value = "demos")]
+        demos: PathBuf,
+        /// Episodes of each best policy's re-evaluation (default 100 as the paper; --quick 20).
+        #[arg(long)]
+        eval_episodes: Option<usize>,
+    },
     /// Release-mode benchmarks (measured numbers; run with `cargo run --release`).
     Bench {
         #[command(subcommand)]
@@ -394,6 +452,40 @@ fn main() -> ExitCode {
             threads,
             plot: plot.as_deref(),
             json,
+        }),
+        Command::Report {
+            runs,
+            out,
+            format,
+            target,
+            env,
+            quick,
+        } => cli::report::run(&cli::report::ReportArgs {
+            runs: &runs,
+            out: &out,
+            env: &env,
+            format: &format,
+            target: &target,
+            quick,
+        }),
+        Command::Pipeline {
+            quick,
+            out,
+            seeds,
+            steps,
+            config,
+            env,
+            demos,
+            eval_episodes,
+        } => cli::pipeline::run(&cli::pipeline::PipelineArgs {
+            quick,
+            out: out.as_deref(),
+            seeds: &seeds,
+            steps,
+            config: &config,
+            env: &env,
+            demos: &demos,
+            eval_episodes,
         }),
         Command::Bench { what } => match what {
             BenchCommand::Lumen { config, json } => cli::anatomy::bench_lumen(&config, json),

@@ -187,7 +187,8 @@ pub enum PlotError {
 
 static FONT: Once = Once::new();
 
-fn register_font() {
+/// Registers the embedded font as "sans-serif" (once); every figure writer calls it first.
+pub fn register_font() {
     FONT.call_once(|| {
         // DejaVu Sans (Bitstream Vera licence, assets/fonts/DejaVu-LICENSE), embedded so
         // figures need no system fonts.

@@ -4,7 +4,9 @@
 pub mod anatomy;
 pub mod bench_nn;
 pub mod irl;
+pub mod pipeline;
 pub mod record;
+pub mod report;
 pub mod sim;
 pub mod sim_validate;
 pub mod train;

@@ -1,0 +1,307 @@
+//! Reading run directories (`mtnav train` output, see `crate::train::rundir`): the
+//! configuration from the resolved `config.toml` (reward, tracking, seed), the evaluation
+//! curve from `eval.csv`, the best evaluation (highest success rate, ties: lower procedure
+//! time, the earlier one on a full tie — the trainer's rule) and its per-target outcomes from
+//! `eval_targets.csv`, and tip trajectories from `trajectories/eval-STEP.csv`.
+
+use std::path::{Path, PathBuf};
+
+use super::ReportError;
+use super::csv::Csv;
+use super::error::io;
+use crate::env::Tracking;
+use crate::train::rundir::{self, CheckpointState};
+use crate::train::{RewardKind, TrainConfig, TrainError};
+
+/// The pipeline's re-evaluation of the best policy (`eval_targets.csv` columns).
+pub const REEVAL_CSV: &str = "best_heldout.csv";
+
+/// One evaluation (a row of `eval.csv`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct EvalPoint {
+    /// Exploration steps at the evaluation.
+    pub step: u64,
+    pub episodes: usize,
+    /// Success rate (%).
+    pub success_rate_pct: f64,
+    /// Mean procedure time of the successful episodes (s).
+    pub procedure_time_s: Option<f64>,
+    /// Mean path ratio over all episodes (%).
+    pub path_ratio_pct: f64,
+}
+
+/// One evaluation episode (a row of `eval_targets.csv`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Episode {
+    /// `region:test:index`.
+    pub target: String,
+    pub success: bool,
+    /// Steps / control rate (s).
+    pub procedure_time_s: f64,
+    /// 1 − remaining / initial path length (%).
+    pub path_ratio_pct: f64,
+}
+
+/// A run with at least one evaluation.
+#[derive(Clone, Debug)]
+pub struct Run {
+    pub dir: PathBuf,
+    pub name: String,
+    pub reward: RewardKind,
+    pub tracking: Tracking,
+    pub seed: u64,
+    /// `sac.total_steps` of the config.
+    pub total_steps: u64,
+    /// Exploration steps of the last checkpoint (`None` without a readable checkpoint.json).
+    pub trained_steps: Option<u64>,
+    /// Training wall time at the last checkpoint (s).
+    pub wall_s: Option<f64>,
+    pub evals: Vec<EvalPoint>,
+    /// Index of the best evaluation in `evals`.
+    pub best: usize,
+    /// The episodes of the best evaluation.
+    pub best_episodes: Vec<Episode>,
+    /// The best policy re-evaluated by `mtnav pipeline` (`best_heldout.csv`), if present and
+    /// of the same best step.
+    pub reeval: Option<Vec<Episode>>,
+}
+
+impl Run {
+    pub fn best_eval(&self) -> &EvalPoint {
+        &self.evals[self.best]
+    }
+}
+
+/// A directory that could not be used, and why (one line).
+#[derive(Clone, Debug)]
+pub struct Skipped {
+    pub dir: PathBuf,
+    pub reason: String,
+}
+
+/// The runs under `runs_dir` (its subdirectories holding a run; or `runs_dir` itself if it
+/// is one), sorted by name, and the ones skipped with the reason. Errors only if `runs_dir`
+/// cannot be listed.
+pub fn scan(runs_dir: &Path) -> Result<(Vec<Run>, Vec<Skipped>), ReportError> {
+    let mut dirs = Vec::new();
+    if looks_like_run(runs_dir) {
+        dirs.push(runs_dir.to_path_buf());
+    } else {
+        let rd = std::fs::read_dir(runs_dir).map_err(io(runs_dir, "cannot list"))?;
+        for e in rd.flatten() {
+            let p = e.path();
+            if p.is_dir() && looks_like_run(&p) {
+                dirs.push(p);
+            }
+        }
+        dirs.sort();
+    }
+    let mut runs = Vec::new();
+    let mut skipped = Vec::new();
+    for d in dirs {
+        match load_run(&d) {
+            Ok(r) => runs.push(r),
+            Err(e) => skipped.push(Skipped {
+                dir: d,
+                reason: super::error::one_line(&e.to_string()),
+            }),
+        }
+    }
+    Ok((runs, skipped))
+}
+
+fn looks_like_run(dir: &Path) -> bool {
+    [
+        rundir::CONFIG_TOML,
+        rundir::TRAIN_CSV,
+        rundir::EVAL_CSV,
+        rundir::CHECKPOINT_JSON,
+    ]
+    .iter()
+    .any(|f| dir.join(f).is_file())
+}
+
+/// Loads one run directory; errors name the file that is missing or malformed.
+pub fn load_run(dir: &Path) -> Result<Run, ReportError> {
+    let cfg_path = dir.join(rundir::CONFIG_TOML);
+    let text = std::fs::read_to_string(&cfg_path).map_err(io(&cfg_path, "cannot read"))?;
+    let cfg = TrainConfig::parse(&cfg_path, &text).map_err(|e| ReportError::File {
+        path: cfg_path.clone(),
+        msg: match e {
+            TrainError::Config { msg, .. } => super::error::one_line(&msg),
+            other => super::error::one_line(&other.to_string()),
+        },
+    })?;
+    let ckpt = read_checkpoint(dir);
+    let evals = read_evals(&dir.join(rundir::EVAL_CSV))?;
+    let best = best_index(&evals);
+    let step = evals[best].step;
+    let tpath = dir.join(rundir::EVAL_TARGETS_CSV);
+    let best_episodes = read_episodes(&tpath, step)?;
+    if best_episodes.is_empty() {
+        return Err(ReportError::File {
+            path: tpath,
+            msg: format!("no episodes of the best evaluation (step {step})"),
+        });
+    }
+    let rpath = dir.join(REEVAL_CSV);
+    let reeval = if rpath.is_file() {
+        Some(read_episodes(&rpath, step)?).filter(|e| !e.is_empty())
+    } else {
+        None
+    };
+    Ok(Run {
+        dir: dir.to_path_buf(),
+        name: dir
+            .file_name()
+            .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into()),
+        reward: cfg.reward,
+        tracking: cfg.tracking,
+        seed: cfg.sac.seed,
+        total_steps: cfg.sac.total_steps,
+        trained_steps: ckpt.as_ref().map(|c| c.step),
+        wall_s: ckpt.as_ref().map(|c| c.wall_s),
+        evals,
+        best,
+        best_episodes,
+        reeval,
+    })
+}
+
+fn read_checkpoint(dir: &Path) -> Option<CheckpointState> {
+    let text = std::fs::read_to_string(dir.join(rundir::CHECKPOINT_JSON)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// `eval.csv` → evaluations; an error if there is none.
+pub fn read_evals(path: &Path) -> Result<Vec<EvalPoint>, ReportError> {
+    if !path.is_file() {
+        return Err(ReportError::File {
+            path: path.to_path_buf(),
+            msg: "missing: no evaluation yet".into(),
+        });
+    }
+    let csv = Csv::read(
+        path,
+        &[
+            "step",
+            "episodes",
+            "success_rate_pct",
+            "procedure_time_s",
+            "path_ratio_pct",
+        ],
+    )?;
+    let mut out = Vec::with_capacity(csv.len());
+    for r in csv.rows() {
+        out.push(EvalPoint {
+            step: r.get("step")?,
+            episodes: r.get("episodes")?,
+            success_rate_pct: r.f64("success_rate_pct")?,
+            procedure_time_s: r.opt_f64("procedure_time_s")?,
+            path_ratio_pct: r.f64("path_ratio_pct")?,
+        });
+    }
+    if out.is_empty() {
+        return Err(ReportError::File {
+            path: path.to_path_buf(),
+            msg: "no evaluation yet".into(),
+        });
+    }
+    Ok(out)
+}
+
+/// The best evaluation by the paper's (and the trainer's) rule.
+pub fn best_index(evals: &[EvalPoint]) -> usize {
+    let pt = |p: Option<f64>| p.unwrap_or(f64::INFINITY);
+    let mut best = 0;
+    for (i, e) in evals.iter().enumerate().skip(1) {
+        let b = &evals[best];
+        let better = if e.success_rate_pct != b.success_rate_pct {
+            e.success_rate_pct > b.success_rate_pct
+        } else {
+            pt(e.procedure_time_s) < pt(b.procedure_time_s)
+        };
+        if better {
+            best = i;
+        }
+    }
+    best
+}
+
+/// The episodes of the evaluation at `step` in an `eval_targets.csv`-format file.
+pub fn read_episodes(path: &Path, step: u64) -> Result<Vec<Episode>, ReportError> {
+    if !path.is_file() {
+        return Err(ReportError::File {
+            path: path.to_path_buf(),
+            msg: "missing (per-target evaluation outcomes)".into(),
+        });
+    }
+    let csv = Csv::read(
+        path,
+        &[
+            "step",
+            "target",
+            "success",
+            "procedure_time_s",
+            "path_ratio_pct",
+        ],
+    )?;
+    let mut out = Vec::new();
+    for r in csv.rows() {
+        if r.get::<u64>("step")? != step {
+            continue;
+        }
+        out.push(Episode {
+            target: r.str("target")?.to_string(),
+            success: r.flag("success")?,
+            procedure_time_s: r.f64("procedure_time_s")?,
+            path_ratio_pct: r.f64("path_ratio_pct")?,
+        });
+    }
+    Ok(out)
+}
+
+/// Tip paths of one episode in image coordinates (x', z') (mm).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TipPaths {
+    pub guidewire: Vec<[f64; 2]>,
+    pub catheter: Vec<[f64; 2]>,
+    pub success: bool,
+}
+
+/// The first episode to `target` in the trajectories of the run's best evaluation
+/// (`Ok(None)` if that evaluation has no episode to `target`).
+pub fn best_trajectory(run: &Run, target: &str) -> Result<Option<TipPaths>, ReportError> {
+    let path = rundir::trajectory_path(&run.dir, run.best_eval().step);
+    if !path.is_file() {
+        return Err(ReportError::File {
+            path,
+            msg: "missing (tip trajectories of the best evaluation)".into(),
+        });
+    }
+    let csv = Csv::read(
+        &path,
+        &[
+            "episode", "target", "success", "gw_xp", "gw_zp", "cath_xp", "cath_zp",
+        ],
+    )?;
+    let mut episode: Option<u64> = None;
+    let mut tips = TipPaths {
+        guidewire: Vec::new(),
+        catheter: Vec::new(),
+        success: false,
+    };
+    for r in csv.rows() {
+        if r.str("target")? != target {
+            continue;
+        }
+        let e: u64 = r.get("episode")?;
+        if *episode.get_or_insert(e) != e {
+            continue;
+        }
+        tips.success = r.flag("success")?;
+        tips.guidewire.push([r.f64("gw_xp")?, r.f64("gw_zp")?]);
+        tips.catheter.push([r.f64("cath_xp")?, r.f64("cath_zp")?]);
+    }
+    Ok(episode.map(|_| tips))
+}
