@@ -14,6 +14,8 @@ pub struct BandMatrix {
     n: usize,
     bw: usize,
     data: Vec<f64>,
+    /// After a factorisation: 1 / L(i, i) (the solves and the factorisation multiply by it).
+    inv_diag: Vec<f64>,
 }
 
 impl BandMatrix {
@@ -22,6 +24,7 @@ impl BandMatrix {
             n,
             bw,
             data: vec![0.0; n * (bw + 1)],
+            inv_diag: Vec::new(),
         }
     }
 
@@ -58,7 +61,7 @@ impl BandMatrix {
     /// Adds the 3×3 block `m` at rows i0.., columns j0.. (i0 ≥ j0). For i0 = j0 (a diagonal
     /// block, symmetric) only its lower triangle is used; for i0 > j0 the whole block must lie
     /// in the band (i0 + 2 − j0 ≤ bw).
-    #[inline]
+    #[inline(always)]
     pub fn add_block3(&mut self, i0: usize, j0: usize, m: &nalgebra::Matrix3<f64>) {
         debug_assert!(i0 >= j0 && i0 + 3 <= self.n);
         let w = self.bw + 1;
@@ -136,21 +139,122 @@ impl BandMatrix {
 
     /// Factorises in place (A = L Lᵀ). Returns false if the matrix is not positive definite.
     pub fn cholesky(&mut self) -> bool {
-        // The rod's bandwidth (8) gets a copy with a constant row width, so the compiler can
-        // unroll the short inner products.
-        if self.bw == 8 {
-            cholesky_rows(&mut self.data, self.n, 8)
-        } else {
-            cholesky_rows(&mut self.data, self.n, self.bw)
-        }
+        let mut data = std::mem::take(&mut self.data);
+        let ok = self.factor_rows(&mut data, |_, _| {});
+        self.data = data;
+        ok
     }
 
-    /// Solves L Lᵀ x = b in place after [`cholesky`](Self::cholesky).
-    pub fn solve_in_place(&self, b: &mut [f64]) {
-        if self.bw == 8 {
-            solve_rows(&self.data, self.n, 8, b)
+    /// Factorises `a` + diag(`shift`) into this matrix (A + D = L Lᵀ), without modifying `a`
+    /// and without a separate copy pass. Returns false if it is not positive definite.
+    pub fn cholesky_shifted_from(&mut self, a: &BandMatrix, shift: &[f64]) -> bool {
+        assert!(shift.len() >= a.n);
+        self.n = a.n;
+        self.bw = a.bw;
+        let w = a.bw + 1;
+        let mut data = std::mem::take(&mut self.data);
+        // Every row is overwritten before it is read: no zeroing needed.
+        data.resize(a.n * w, 0.0);
+        let src = &a.data[..a.n * w];
+        let ok = if w == 9 {
+            self.factor_rows(&mut data, |i, row| {
+                let dst: &mut [f64; 9] = row.try_into().unwrap();
+                *dst = src[i * 9..i * 9 + 9].try_into().unwrap();
+                dst[8] += shift[i];
+            })
         } else {
-            solve_rows(&self.data, self.n, self.bw, b)
+            self.factor_rows(&mut data, |i, row| {
+                row.copy_from_slice(&src[i * w..(i + 1) * w]);
+                row[w - 1] += shift[i];
+            })
+        };
+        self.data = data;
+        ok
+    }
+
+    /// Row-oriented banded Cholesky: L(i, j) = (A(i, j) − Σ_k L(i, k) L(j, k)) / L(j, j), the
+    /// sum over the columns both rows store. `load(i, row)` fills row i of A first (no-op for
+    /// an in-place factorisation). The rod's bandwidth (8) runs a fixed-size kernel for every
+    /// row past the first 8 (no bounds checks, fully unrolled).
+    #[inline(always)]
+    fn factor_rows(&mut self, data: &mut [f64], mut load: impl FnMut(usize, &mut [f64])) -> bool {
+        let (n, bw) = (self.n, self.bw);
+        let w = bw + 1;
+        self.inv_diag.clear();
+        self.inv_diag.resize(n, 0.0);
+        let inv = &mut self.inv_diag[..];
+        let data = &mut data[..n * w];
+        for i in 0..n {
+            load(i, &mut data[i * w..(i + 1) * w]);
+            let s = if bw == 8 && i >= 8 {
+                let block: &mut [f64; 81] =
+                    (&mut data[(i - 8) * 9..(i + 1) * 9]).try_into().unwrap();
+                let iv: &[f64; 8] = (&inv[i - 8..i]).try_into().unwrap();
+                chol_row8(block, iv)
+            } else {
+                let (done, rest) = data.split_at_mut(i * w);
+                let row_i = &mut rest[..w];
+                // Columns j = i − bw + o for o = o0..bw (o0 skips the padding left of column 0).
+                let o0 = bw.saturating_sub(i);
+                for o in o0..bw {
+                    let j = i + o - bw;
+                    let row_j = &done[j * w..(j + 1) * w];
+                    // Shared columns k = i − bw .. j − 1: row i offsets 0..o, row j bw − o..bw.
+                    let s = row_i[o] - dot(&row_i[..o], &row_j[bw - o..bw]);
+                    row_i[o] = s * inv[j];
+                }
+                row_i[bw] - dot(&row_i[..bw], &row_i[..bw])
+            };
+            if !(s > 0.0 && s.is_finite()) {
+                return false;
+            }
+            let d = s.sqrt();
+            data[i * w + bw] = d;
+            inv[i] = 1.0 / d;
+        }
+        true
+    }
+
+    /// Solves L Lᵀ x = b in place after [`cholesky`](Self::cholesky): forward substitution by
+    /// rows (dot products), back substitution by columns of Lᵀ = rows of L (axpy).
+    pub fn solve_in_place(&self, b: &mut [f64]) {
+        let (n, bw) = (self.n, self.bw);
+        let w = bw + 1;
+        let data = &self.data[..n * w];
+        let inv = &self.inv_diag[..n];
+        let b = &mut b[..n];
+        // Rows past the bandwidth run fixed-size kernels (bw = 8), the first rows the general
+        // loop.
+        let head = if bw == 8 { n.min(8) } else { n };
+        for i in 0..head {
+            let row = &data[i * w..(i + 1) * w];
+            let k0 = i.saturating_sub(bw);
+            let o0 = k0 + bw - i;
+            b[i] = (b[i] - dot(&row[o0..bw], &b[k0..i])) * inv[i];
+        }
+        for i in head..n {
+            let r: &[f64; 9] = data[i * 9..i * 9 + 9].try_into().unwrap();
+            let x: &[f64; 8] = b[i - 8..i].try_into().unwrap();
+            b[i] = (b[i] - dot8(r, x)) * inv[i];
+        }
+        for i in (head..n).rev() {
+            let r: &[f64; 9] = data[i * 9..i * 9 + 9].try_into().unwrap();
+            let xi = b[i] * inv[i];
+            b[i] = xi;
+            let x: &mut [f64; 8] = (&mut b[i - 8..i]).try_into().unwrap();
+            for k in 0..8 {
+                x[k] -= r[k] * xi;
+            }
+        }
+        for i in (0..head).rev() {
+            let row = &data[i * w..(i + 1) * w];
+            let xi = b[i] * inv[i];
+            b[i] = xi;
+            let k0 = i.saturating_sub(bw);
+            let o0 = k0 + bw - i;
+            for (bk, l) in b[k0..i].iter_mut().zip(&row[o0..bw]) {
+                *bk -= l * xi;
+            }
         }
     }
 }
@@ -160,57 +264,36 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Row-oriented banded Cholesky: L(i, j) = (A(i, j) − Σ_k L(i, k) L(j, k)) / L(j, j), with the
-/// sum over the columns both rows store, i.e. a dot product of two contiguous slices.
 #[inline(always)]
-fn cholesky_rows(data: &mut [f64], n: usize, bw: usize) -> bool {
-    let w = bw + 1;
-    let data = &mut data[..n * w];
-    for i in 0..n {
-        let (done, rest) = data.split_at_mut(i * w);
-        let row_i = &mut rest[..w];
-        // Columns j = i − bw + o for o = o0..bw (o0 skips the padding left of column 0).
-        let o0 = bw.saturating_sub(i);
-        for o in o0..bw {
-            let j = i + o - bw;
-            let row_j = &done[j * w..(j + 1) * w];
-            // Shared columns k = i − bw .. j − 1: row i offsets 0..o, row j offsets bw − o..bw.
-            let s = row_i[o] - dot(&row_i[..o], &row_j[bw - o..bw]);
-            row_i[o] = s / row_j[bw];
-        }
-        let s = row_i[bw] - dot(&row_i[..bw], &row_i[..bw]);
-        if !(s > 0.0 && s.is_finite()) {
-            return false;
-        }
-        row_i[bw] = s.sqrt();
+fn dot8(r: &[f64; 9], x: &[f64; 8]) -> f64 {
+    // Two partial sums: shorter dependency chains, same result every run.
+    let (mut a, mut b) = (0.0, 0.0);
+    for k in 0..4 {
+        a += r[2 * k] * x[2 * k];
+        b += r[2 * k + 1] * x[2 * k + 1];
     }
-    true
+    a + b
 }
 
-/// Forward substitution by rows (dot products), back substitution by columns of Lᵀ = rows of
-/// L (axpy), both over contiguous slices.
+/// One row of the bandwidth-8 factorisation. `block` holds rows i − 8 ..= i (9 values each,
+/// columns row − 8 ..= row), the first 8 already factorised; `inv` their 1 / L(j, j).
+/// Returns A(i, i) − Σ L(i, k)², the square of the new diagonal.
 #[inline(always)]
-fn solve_rows(data: &[f64], n: usize, bw: usize, b: &mut [f64]) {
-    let w = bw + 1;
-    let data = &data[..n * w];
-    let b = &mut b[..n];
-    for i in 0..n {
-        let row = &data[i * w..(i + 1) * w];
-        let k0 = i.saturating_sub(bw);
-        let o0 = k0 + bw - i;
-        let s = b[i] - dot(&row[o0..bw], &b[k0..i]);
-        b[i] = s / row[bw];
-    }
-    for i in (0..n).rev() {
-        let row = &data[i * w..(i + 1) * w];
-        let xi = b[i] / row[bw];
-        b[i] = xi;
-        let k0 = i.saturating_sub(bw);
-        let o0 = k0 + bw - i;
-        for (bk, l) in b[k0..i].iter_mut().zip(&row[o0..bw]) {
-            *bk -= l * xi;
+fn chol_row8(block: &mut [f64; 81], inv: &[f64; 8]) -> f64 {
+    for o in 0..8 {
+        // Row j = i − 8 + o shares columns i − 8 .. j − 1: row i offsets k, row j 8 − o + k.
+        let mut acc = 0.0;
+        for k in 0..o {
+            acc += block[72 + k] * block[o * 9 + 8 - o + k];
         }
+        block[72 + o] = (block[72 + o] - acc) * inv[o];
     }
+    let (mut a, mut b) = (0.0, 0.0);
+    for k in 0..4 {
+        a += block[72 + 2 * k] * block[72 + 2 * k];
+        b += block[73 + 2 * k] * block[73 + 2 * k];
+    }
+    block[80] - (a + b)
 }
 
 #[cfg(test)]
@@ -246,6 +329,30 @@ mod tests {
         check(40, 3);
         check(40, 8); // the rod's bandwidth (specialised path)
         check(5, 8); // fewer rows than the bandwidth
+    }
+
+    #[test]
+    fn shifted_factorisation_matches_in_place() {
+        for n in [5, 40] {
+            let mut a = BandMatrix::new(n, 8);
+            for i in 0..n {
+                a.add(i, i, 10.0 + i as f64 * 0.1);
+                for k in 1..=8.min(i) {
+                    a.add(i, i - k, 1.0 / (k as f64 + 1.0) + 0.01 * (i as f64).sin());
+                }
+            }
+            let shift: Vec<f64> = (0..n).map(|i| 0.5 + 0.01 * i as f64).collect();
+            let mut b = a.clone();
+            b.add_diagonal(&shift);
+            assert!(b.cholesky());
+            let mut f = BandMatrix::new(0, 8);
+            assert!(f.cholesky_shifted_from(&a, &shift));
+            let rhs: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).cos()).collect();
+            let (mut x1, mut x2) = (rhs.clone(), rhs.clone());
+            b.solve_in_place(&mut x1);
+            f.solve_in_place(&mut x2);
+            assert_eq!(x1, x2);
+        }
     }
 
     #[test]

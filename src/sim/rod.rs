@@ -28,6 +28,12 @@ use crate::lumen::Lumen;
 
 use super::band::BandMatrix;
 
+/// A wall query's result as the solver uses it.
+struct WallState {
+    penetration: f64,
+    normal: Vec3,
+}
+
 /// A rod's state and material, nodes ordered from the clamped base (index 0) to the tip.
 #[derive(Debug, Clone, Default)]
 pub struct Rod {
@@ -116,6 +122,14 @@ pub enum SolveError {
     Diverged { displacement_mm: f64 },
 }
 
+/// Wall queries taken while evaluating a trial's energy: node j was queried if `queried[j]`.
+#[derive(Debug, Clone, Default)]
+struct TrialQueries {
+    queried: Vec<bool>,
+    pen: Vec<f64>,
+    normal: Vec<Vec3>,
+}
+
 /// Buffers reused across solves (no allocation in the hot loop once warmed up).
 #[derive(Debug, Clone)]
 pub struct Workspace {
@@ -131,6 +145,9 @@ pub struct Workspace {
     contact_at: Vec<Vec3>,
     factor: BandMatrix,
     diag: Vec<f64>,
+    shift: Vec<f64>,
+    /// Queries of the last accepted trial (valid for the current iterate when `tq_valid`).
+    tq: TrialQueries,
     /// Normal contact force per node at the solution (N).
     pub normal_force: Vec<f64>,
 }
@@ -149,6 +166,8 @@ impl Default for Workspace {
             contact_at: Vec::new(),
             factor: BandMatrix::new(0, 8),
             diag: Vec::new(),
+            shift: Vec::new(),
+            tq: TrialQueries::default(),
             normal_force: Vec::new(),
         }
     }
@@ -206,7 +225,10 @@ impl Rod {
         }
     }
 
-    /// Total energy at positions `x` with the friction weights in `ws` (N·mm).
+    /// Energy at positions `x` (N·mm), split into (elastic + contact + loads, friction with the
+    /// lagged weights in `ws`). Wall queries made here are written to `tq` (the next iterate's
+    /// queries if this trial is accepted).
+    #[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
     fn energy(
         &self,
         x: &[Vec3],
@@ -215,7 +237,8 @@ impl Rod {
         slip_ref: &[Vec3],
         ws: &Workspace,
         params: &SolverParams,
-    ) -> f64 {
+        tq: &mut TrialQueries,
+    ) -> (f64, f64) {
         let n = x.len();
         let mut e = 0.0;
         for j in 0..n - 1 {
@@ -229,22 +252,21 @@ impl Rod {
             e += 0.5 * self.bend_stiffness[j] / self.voronoi(j)
                 * (kb - self.rest_kappa[j]).norm_squared();
         }
+        tq.queried.clear();
+        tq.queried.resize(n, false);
+        tq.pen.resize(n, 0.0);
+        tq.normal.resize(n, Vec3::zeros());
         if let Some(c) = contact {
             for j in self.fixed..n {
                 // Distances are 1-Lipschitz: a node that moved less than its clearance at the
                 // last query cannot penetrate, so it needs no new query.
                 let moved = (x[j] - ws.contact_at[j]).norm();
                 if ws.contact_pen[j] + moved > 0.0 {
-                    let pen = c.lumen.query(&x[j], self.radius[j]).penetration;
-                    if pen > 0.0 {
-                        e += 0.5 * c.stiffness * pen * pen;
+                    let q = c.lumen.query(&x[j], self.radius[j]);
+                    (tq.queried[j], tq.pen[j], tq.normal[j]) = (true, q.penetration, q.normal);
+                    if q.penetration > 0.0 {
+                        e += 0.5 * c.stiffness * q.penetration * q.penetration;
                     }
-                }
-                if ws.friction_w[j] > 0.0 {
-                    let u = x[j] - slip_ref[j];
-                    let nn = ws.friction_n[j];
-                    let ut = u - nn * nn.dot(&u);
-                    e += 0.5 * ws.friction_w[j] * ut.norm_squared();
                 }
             }
         }
@@ -254,6 +276,29 @@ impl Rod {
         if let Some(m) = &loads.end_moment {
             e -= m.moment * end_angle(&(x[n - 1] - x[n - 2]), m).0;
         }
+        (e, self.friction_energy(x, contact, slip_ref, ws))
+    }
+
+    /// Friction energy ½ w |P u|² at positions `x` with the lagged weights in `ws` (N·mm).
+    #[allow(clippy::needless_range_loop)] // parallel per-node arrays
+    fn friction_energy(
+        &self,
+        x: &[Vec3],
+        contact: Option<&Contact>,
+        slip_ref: &[Vec3],
+        ws: &Workspace,
+    ) -> f64 {
+        let mut e = 0.0;
+        if contact.is_some() {
+            for j in self.fixed..x.len() {
+                if ws.friction_w[j] > 0.0 {
+                    let u = x[j] - slip_ref[j];
+                    let nn = ws.friction_n[j];
+                    let ut = u - nn * nn.dot(&u);
+                    e += 0.5 * ws.friction_w[j] * ut.norm_squared();
+                }
+            }
+        }
         e
     }
 
@@ -261,6 +306,7 @@ impl Rod {
     ///
     /// `slip_ref` holds each node's material position at the previous substep (for friction);
     /// it is ignored without contact. Per-node normal forces end up in `ws.normal_force`.
+    #[allow(clippy::needless_range_loop)] // parallel per-node arrays
     pub fn solve(
         &mut self,
         loads: &Loads,
@@ -293,6 +339,10 @@ impl Rod {
         let dof = 3 * nf;
         let mut lambda = 1e-4;
         let mut residual = f64::INFINITY;
+        // Elastic + contact energy of the current iterate if known from the accepted trial,
+        // and whether that trial's wall queries hold for it.
+        let mut base_prev: Option<f64> = None;
+        let mut tq_valid = false;
         for it in 0..params.max_iterations {
             // Lagged friction weights and contact forces at the current iterate.
             if let Some(c) = contact {
@@ -304,7 +354,17 @@ impl Rod {
                         ws.friction_w[j] = 0.0;
                         continue;
                     }
-                    let q = c.lumen.query(&self.x[j], self.radius[j]);
+                    // The accepted trial's energy may already have queried this point.
+                    let (pen, normal) = if tq_valid && ws.tq.queried[j] {
+                        (ws.tq.pen[j], ws.tq.normal[j])
+                    } else {
+                        let q = c.lumen.query(&self.x[j], self.radius[j]);
+                        (q.penetration, q.normal)
+                    };
+                    let q = WallState {
+                        penetration: pen,
+                        normal,
+                    };
                     ws.contact_pen[j] = q.penetration;
                     ws.contact_normal[j] = q.normal;
                     ws.contact_at[j] = self.x[j];
@@ -336,16 +396,27 @@ impl Rod {
                     converged: true,
                 });
             }
-            let e0 = self.energy(&self.x, loads, contact, slip_ref, ws, params);
+            tq_valid = false;
+            // The energy at the current iterate: the accepted trial's, with the new friction
+            // weights.
+            let e0 = match base_prev {
+                Some(b) => b + self.friction_energy(&self.x, contact, slip_ref, ws),
+                None => {
+                    let mut tq = std::mem::take(&mut ws.tq);
+                    let (b, f) =
+                        self.energy(&self.x, loads, contact, slip_ref, ws, params, &mut tq);
+                    ws.tq = tq;
+                    b + f
+                }
+            };
             ws.diag.clear();
-            ws.diag.extend((0..dof).map(|i| ws.h.get(i, i)));
+            ws.diag.extend((0..dof).map(|i| ws.h.diagonal(i)));
             let mut accepted = false;
             for _attempt in 0..12 {
-                ws.factor.copy_from(&ws.h);
-                for (i, d) in ws.diag.iter().enumerate() {
-                    ws.factor.add(i, i, lambda * d.max(1e-9) + 1e-12);
-                }
-                if !ws.factor.cholesky() {
+                ws.shift.clear();
+                ws.shift
+                    .extend(ws.diag.iter().map(|d| lambda * d.max(1e-9) + 1e-12));
+                if !ws.factor.cholesky_shifted_from(&ws.h, &ws.shift) {
                     lambda *= 10.0;
                     continue;
                 }
@@ -376,9 +447,15 @@ impl Rod {
                     ws.trial[j] +=
                         Vec3::new(ws.step[3 * k], ws.step[3 * k + 1], ws.step[3 * k + 2]) * scale;
                 }
-                let e1 = self.energy(&ws.trial, loads, contact, slip_ref, ws, params);
+                let mut tq = std::mem::take(&mut ws.tq);
+                let (b1, f1) =
+                    self.energy(&ws.trial, loads, contact, slip_ref, ws, params, &mut tq);
+                ws.tq = tq;
+                let e1 = b1 + f1;
                 if e1.is_finite() && e1 <= e0 + 1e-12 * e0.abs() {
                     std::mem::swap(&mut self.x, &mut ws.trial);
+                    base_prev = Some(b1);
+                    tq_valid = true;
                     lambda = (lambda / 3.0).max(1e-9);
                     accepted = true;
                     break;
@@ -436,18 +513,11 @@ impl Rod {
                 g[o + 2] += v.z;
             }
         };
+        // Block (i, j), i ≥ j: only the lower part of the symmetric matrix is stored.
         let add_h = |h: &mut BandMatrix, i: usize, j: usize, m: &nalgebra::Matrix3<f64>| {
+            debug_assert!(i >= j);
             if let (Some(oi), Some(oj)) = (off(i), off(j)) {
-                if oi < oj {
-                    return; // symmetric: only the lower part (i ≥ j) is stored
-                }
-                for r in 0..3 {
-                    for c in 0..3 {
-                        if oi + r >= oj + c {
-                            h.add(oi + r, oj + c, m[(r, c)]);
-                        }
-                    }
-                }
+                h.add_block3(oi, oj, m);
             }
         };
         // Stretch.
