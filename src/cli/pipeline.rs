@@ -6,6 +6,7 @@
 //! `runs/pipeline-quick`):
 //!
 //! ```text
+//! DIR/env.toml             --quick only: the environment with 200-step episodes
 //! DIR/models/              irl-lica.*, irl-rica.* (`irl fit`)
 //! DIR/train.toml           the training config every run starts from (absolute paths)
 //! DIR/runs/pipeline.json   quick or not, seeds, configurations
@@ -50,12 +51,16 @@ pub struct PipelineArgs<'a> {
     pub eval_episodes: Option<usize>,
 }
 
+/// `--quick`: episodes time out after this many steps (the shipped 400; the scripted expert
+/// needs 142–187).
+const QUICK_MAX_STEPS: usize = 200;
+
 /// `--quick`: tiny step counts and small networks (a first look, not results).
 fn quick_config(cfg: &mut TrainConfig) {
     let s = &mut cfg.sac;
-    s.total_steps = 4_000;
+    s.total_steps = 3_000;
     s.heatup_steps = 1_000;
-    s.eval_every = 1_000;
+    s.eval_every = 1_500;
     s.eval_episodes = 20;
     s.buffer_size = 50_000;
     s.embedder_size = 16;
@@ -63,7 +68,7 @@ fn quick_config(cfg: &mut TrainConfig) {
     s.batch_size = 16;
     s.seq_len = 4;
     s.burn_in = 4;
-    cfg.checkpoint_every = 1_000;
+    cfg.checkpoint_every = 1_500;
 }
 
 fn abs(p: &Path) -> anyhow::Result<PathBuf> {
@@ -96,6 +101,32 @@ pub fn run(a: &PipelineArgs) -> anyhow::Result<()> {
         a.seeds
     );
 
+    // The environment of every stage (`--quick`: DIR/env.toml with shorter episodes).
+    let env_path = if a.quick {
+        let mut e = EnvConfig::load(a.env)?;
+        for p in [
+            &mut e.anatomy,
+            &mut e.guidewire,
+            &mut e.catheter,
+            &mut e.sim,
+        ] {
+            *p = abs(p)?;
+        }
+        e.max_steps = QUICK_MAX_STEPS;
+        let p = dir.join("env.toml");
+        let text = format!(
+            "# Written by `mtnav pipeline --quick` from {} (max_steps {QUICK_MAX_STEPS}).\n{}",
+            a.env.display(),
+            toml::to_string(&e)?
+        );
+        mtnav::atomic::write(&p, text.as_bytes())
+            .with_context(|| format!("{}: cannot write", p.display()))?;
+        p
+    } else {
+        a.env.to_path_buf()
+    };
+    let env = env_path.as_path();
+
     // 1. The IRL reward (`irl fit` on the demonstrations), once.
     let models = dir.join("models");
     if irl::IrlReward::load(&models).is_ok() {
@@ -117,7 +148,7 @@ pub fn run(a: &PipelineArgs) -> anyhow::Result<()> {
     }
     // The IRL and shaped runs track both devices: fail now, not after hours of training.
     {
-        let mut env_cfg = EnvConfig::load(a.env)?;
+        let mut env_cfg = EnvConfig::load(env)?;
         env_cfg.tracking = Tracking::Dual;
         let env = MtEnv::from_config(env_cfg)?;
         irl::IrlReward::load_for_env(&models, &env).with_context(|| {
@@ -130,9 +161,8 @@ pub fn run(a: &PipelineArgs) -> anyhow::Result<()> {
 
     // 3. The training config of every run.
     let mut cfg = TrainConfig::load(a.config)?;
-    cfg.env = abs(a.env)?;
+    cfg.env = abs(env)?;
     cfg.irl_models = abs(&models)?;
-    cfg.env = abs(&cfg.env)?;
     if a.quick {
         quick_config(&mut cfg);
     }
@@ -203,14 +233,14 @@ pub fn run(a: &PipelineArgs) -> anyhow::Result<()> {
     // 5. The best policy of every run over the held-out targets.
     let episodes = a.eval_episodes.unwrap_or(if a.quick { 20 } else { 100 });
     for run_dir in &run_dirs {
-        reevaluate(run_dir, a.env, episodes)?;
+        reevaluate(run_dir, env, episodes)?;
     }
 
     // 6. The report.
     let out = report::write(&ReportOptions {
         runs_dir: runs_dir.clone(),
         out_dir: dir.join("report"),
-        env_config: a.env.to_path_buf(),
+        env_config: env.to_path_buf(),
         format: "png".into(),
         target: "lica:test:0".parse::<TargetRef>()?,
         quick: a.quick,

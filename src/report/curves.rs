@@ -78,7 +78,7 @@ fn draw<DB: DrawingBackend>(
             .margin(14)
             .x_label_area_size(42)
             .y_label_area_size(50)
-            .build_cartesian_2d(0.0..x_max, 0.0..102.0)
+            .build_cartesian_2d(0.0..x_max, y_min(series, k)..102.0)
             .map_err(e)?;
         chart
             .configure_mesh()
@@ -139,4 +139,14 @@ fn fmt_steps_axis(v: f64) -> String {
     } else {
         format!("{v:.0}")
     }
+}
+
+/// The lower end of panel `k`'s y axis: 0, or below the lowest value (a path ratio is
+/// negative when the tip ends farther from the target than it started).
+fn y_min(series: &[Series], k: usize) -> f64 {
+    let lo = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| if k == 0 { p.1 } else { p.2 }))
+        .fold(0.0f64, f64::min);
+    if lo < 0.0 { lo - 2.0 } else { 0.0 }
 }

@@ -138,7 +138,7 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
                     } else {
                         "not reached"
                     };
-                    let title = format!("a  Demonstrator (scripted expert): {t}, {outcome}");
+                    let title = format!("a  Demonstrator: {t}, {outcome}");
                     trajectories::save(&anatomy, t, &title, &tips, &p)?;
                     fig3.push(("a. Demonstrator (scripted expert)".into(), p.clone()));
                     figures.push(p);
@@ -162,14 +162,17 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
                             } else {
                                 "not reached"
                             };
-                            let title = format!(
-                                "{}  {what} ({}, best evaluation at {} steps): {t}, {outcome}",
-                                &tag[..1],
-                                r.name,
-                                r.best_eval().step
-                            );
+                            let title = format!("{}  {what}: {t}, {outcome}", &tag[..1]);
                             trajectories::save(&anatomy, t, &title, &tips, &p)?;
-                            fig3.push((format!("{}. {what} ({})", &tag[..1], r.name), p.clone()));
+                            fig3.push((
+                                format!(
+                                    "{}. {what} ({}, best evaluation at {} steps)",
+                                    &tag[..1],
+                                    r.name,
+                                    r.best_eval().step
+                                ),
+                                p.clone(),
+                            ));
                             figures.push(p);
                             drawn = true;
                             break;
