@@ -541,16 +541,25 @@ impl Rod {
             let (kb, da, db) = curvature_binormal(&a, &b);
             let w = self.bend_stiffness[j] / self.voronoi(j);
             let r = kb - self.rest_kappa[j];
-            // Jacobians with respect to nodes j−1, j, j+1.
-            let jac = [-da, da - db, db];
-            for (m, jm) in jac.iter().enumerate() {
-                add_g(g, j - 1 + m, &(jm.transpose() * r * w));
-            }
-            for (m, jm) in jac.iter().enumerate() {
-                for (q, jq) in jac.iter().enumerate().take(m + 1) {
-                    add_h(h, j - 1 + m, j - 1 + q, &(jm.transpose() * jq * w));
-                }
-            }
+            // Jacobians with respect to nodes j−1, j, j+1: −da, da − db, db.
+            let ga = da.tr_mul(&r) * w;
+            let gb = db.tr_mul(&r) * w;
+            add_g(g, j - 1, &-ga);
+            add_g(g, j, &(ga - gb));
+            add_g(g, j + 1, &gb);
+            // Blocks Jmᵀ Jq from three products: with A = daᵀda, B = daᵀdb, C = dbᵀdb,
+            // J0ᵀJ0 = A, J1ᵀJ0 = Bᵀ − A, J2ᵀJ0 = −Bᵀ, J1ᵀJ1 = A − B − Bᵀ + C, J2ᵀJ1 = Bᵀ − C,
+            // J2ᵀJ2 = C.
+            let aa = da.tr_mul(&da) * w;
+            let ab = da.tr_mul(&db) * w;
+            let bb = db.tr_mul(&db) * w;
+            let ba = ab.transpose();
+            add_h(h, j - 1, j - 1, &aa);
+            add_h(h, j, j - 1, &(ba - aa));
+            add_h(h, j + 1, j - 1, &-ba);
+            add_h(h, j, j, &(aa - ab - ba + bb));
+            add_h(h, j + 1, j, &(ba - bb));
+            add_h(h, j + 1, j + 1, &bb);
         }
         // Contact and friction.
         if let Some(c) = contact {
