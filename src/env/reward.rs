@@ -56,7 +56,18 @@ impl<T: Reward + Clone + Send + 'static> RewardClone for T {
 
 impl Clone for Box<dyn Reward + Send> {
     fn clone(&self) -> Self {
-        self.clone_box()
+        // The inner reward's clone (the box itself is a `RewardClone` too).
+        (**self).clone_box()
+    }
+}
+
+/// A boxed reward is a reward (so combinators such as `irl::ShapedReward` take any R2).
+impl Reward for Box<dyn Reward + Send> {
+    fn reset(&mut self, ctx: &RewardContext) {
+        (**self).reset(ctx)
+    }
+    fn reward(&mut self, ctx: &RewardContext) -> f64 {
+        (**self).reward(ctx)
     }
 }
 

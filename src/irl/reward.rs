@@ -250,17 +250,18 @@ impl Reward for IrlReward {
 }
 
 /// R3 (paper Eq. 6): `R1 + α·R2` with the dense reward R1 ([`DenseReward`]) and the IRL
-/// reward R2 ([`IrlReward`]), α = [`SHAPING_ALPHA`] = 0.001 by default.
+/// reward R2 (by default [`IrlReward`]; any [`Reward`], e.g. a boxed one or a test stub),
+/// α = [`SHAPING_ALPHA`] = 0.001 by default.
 #[derive(Debug, Clone)]
-pub struct ShapedReward {
+pub struct ShapedReward<R = IrlReward> {
     pub dense: DenseReward,
-    pub irl: IrlReward,
+    pub irl: R,
     pub alpha: f64,
 }
 
-impl ShapedReward {
+impl<R> ShapedReward<R> {
     /// The paper's R3: default dense reward, α = 0.001.
-    pub fn new(irl: IrlReward) -> Self {
+    pub fn new(irl: R) -> Self {
         ShapedReward {
             dense: DenseReward::default(),
             irl,
@@ -269,10 +270,12 @@ impl ShapedReward {
     }
 
     /// Any dense reward and α.
-    pub fn with_parts(dense: DenseReward, irl: IrlReward, alpha: f64) -> Self {
+    pub fn with_parts(dense: DenseReward, irl: R, alpha: f64) -> Self {
         ShapedReward { dense, irl, alpha }
     }
+}
 
+impl ShapedReward<IrlReward> {
     /// [`IrlReward::load`] wrapped by [`ShapedReward::new`].
     pub fn load(models_dir: &Path) -> Result<Self, IrlError> {
         Ok(Self::new(IrlReward::load(models_dir)?))
@@ -284,7 +287,7 @@ impl ShapedReward {
     }
 }
 
-impl Reward for ShapedReward {
+impl<R: Reward + Clone + Send + 'static> Reward for ShapedReward<R> {
     fn reset(&mut self, ctx: &RewardContext) {
         self.dense.reset(ctx);
         self.irl.reset(ctx);

@@ -2,17 +2,15 @@
 //!
 //! R1 is [`DenseReward`]. R2 is `mtnav::irl::IrlReward` (loaded by [`load_irl`] from the
 //! models directory and checked against the environment's observation layout; any failure is
-//! "IRL models not available: run `mtnav irl fit demos/`"). R3 = R1 + 0.001 · R2 is the
-//! private `Shaped` below over any R2 (same formula as `mtnav::irl::ShapedReward`; kept
-//! generic so tests can wire a stub R2).
+//! "IRL models not available: run `mtnav irl fit demos/`"). R3 = R1 + 0.001 · R2 is
+//! `mtnav::irl::ShapedReward` over the boxed R2 (so tests can wire a stub R2).
 
 use std::path::Path;
 
 use super::{RewardKind, TrainError};
-use crate::env::{DenseReward, MtEnv, Reward, RewardContext};
-
-/// Paper Eq. R3's scaling factor α ("a scaling factor of 0.001 was used").
-pub const SHAPING_ALPHA: f64 = 0.001;
+use crate::env::{DenseReward, MtEnv, Reward};
+pub use crate::irl::SHAPING_ALPHA;
+use crate::irl::ShapedReward;
 
 /// The reward of `kind` for `env`, with the IRL networks (if needed) from `models_dir`.
 pub fn make_reward(
@@ -31,11 +29,7 @@ pub fn make_reward_with(
     Ok(match kind {
         RewardKind::Dense => Box::new(DenseReward::default()),
         RewardKind::Irl => load_irl()?,
-        RewardKind::Shaped => Box::new(Shaped {
-            dense: DenseReward::default(),
-            irl: load_irl()?,
-            alpha: SHAPING_ALPHA,
-        }),
+        RewardKind::Shaped => Box::new(ShapedReward::new(load_irl()?)),
     })
 }
 
@@ -49,23 +43,4 @@ pub fn load_irl(models_dir: &Path, env: &MtEnv) -> Result<Box<dyn Reward + Send>
             models_dir: models_dir.to_path_buf(),
             cause: e.to_string(),
         })
-}
-
-/// R3 = R1 + α · R2 over any R2. Interim: to be replaced by `mtnav::irl::ShapedReward` when
-/// the IRL module lands (same formula).
-#[derive(Clone)]
-struct Shaped {
-    dense: DenseReward,
-    irl: Box<dyn Reward + Send>,
-    alpha: f64,
-}
-
-impl Reward for Shaped {
-    fn reset(&mut self, ctx: &RewardContext) {
-        self.dense.reset(ctx);
-        self.irl.reset(ctx);
-    }
-    fn reward(&mut self, ctx: &RewardContext) -> f64 {
-        self.dense.reward(ctx) + self.alpha * self.irl.reward(ctx)
-    }
 }
