@@ -87,6 +87,34 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
     let mut notes = Vec::new();
     let fig = |name: &str| opts.out_dir.join(format!("{name}.{format}"));
 
+    // Two directories with one configuration and seed would count as two seeds.
+    for (i, a) in runs.iter().enumerate() {
+        for b in &runs[i + 1..] {
+            if (a.reward, a.tracking, a.seed) == (b.reward, b.tracking, b.seed) {
+                notes.push(format!(
+                    "{} and {} share reward, tracking and seed {}: both are counted",
+                    a.name, b.name, a.seed
+                ));
+            }
+        }
+    }
+    // A pipeline's runs sit one level deeper.
+    if let Ok(rd) = std::fs::read_dir(&opts.runs_dir) {
+        let mut nested: Vec<PathBuf> = rd
+            .flatten()
+            .map(|e| e.path().join("runs"))
+            .filter(|p| p.join(PIPELINE_JSON).is_file())
+            .collect();
+        nested.sort();
+        for p in nested {
+            notes.push(format!(
+                "{} holds a pipeline's runs (not included): `mtnav report {}`",
+                p.display(),
+                p.display()
+            ));
+        }
+    }
+
     let t1: Vec<Group> = TABLE1.iter().map(|&k| Group::of(k, &runs)).collect();
     let t2: Vec<Group> = TABLE2.iter().map(|&k| Group::of(k, &runs)).collect();
 
@@ -152,7 +180,7 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
             ] {
                 let g = Group::of(key, &runs);
                 let mut drawn = false;
-                let mut why = format!("no {} run", label(key, false));
+                let mut why = format!("no {}-{} run", key.0, key.1);
                 for r in &g.runs {
                     match runs::best_trajectory(r, &t.to_string()) {
                         Ok(Some(tips)) => {
@@ -363,7 +391,7 @@ fn markdown(
         let state = if r.trained_steps.is_some_and(|t| t >= r.total_steps) {
             ""
         } else {
-            " (in progress)"
+            " (unfinished)"
         };
         let _ = writeln!(
             s,
