@@ -162,8 +162,8 @@ enum Command {
     ///
     /// Wall time on the shipped defaults (configs/train.toml: 500k exploration steps per
     /// run, 4 runs per seed, one after another): training runs at ~50-160 exploration steps/s
-    /// on a 2-core machine, so about 1-3 h per run and roughly 4-12 h per seed in all (IRL
-    /// fit ~3 min, re-evaluations ~5 min per run). `--quick` finishes in a few minutes (tiny
+    /// on a 2-core machine, so about 1-3.5 h per run and roughly 4-13 h per seed in all
+    /// (estimated from those rates; IRL fit ~1.5 min, re-evaluations a few minutes per run). `--quick` finishes in a few minutes (tiny
     /// step counts and small networks; a first look, not results).
     Pipeline {
         /// Tiny step counts and small networks (a few minutes; labelled as not results).
