@@ -9,7 +9,8 @@
 //! (lica:test:0, rica:test:0, lica:test:1, ...), ≤ 400 steps each: the real-navigation
 //! workload. Prints per target the steps to reach it, and the total control steps/s.
 //! `--record-actions FILE` writes the actions taken; `--replay-actions FILE` replays them open
-//! loop (a fixed workload for comparing solver variants whose trajectories differ).
+//! loop (a fixed workload for comparing solver variants whose trajectories differ); `--sim
+//! FILE` uses another simulator config (default configs/sim.toml).
 //! kcl-mt: both devices pushed at 40 mm/s, and "wire leads" (wire 40, catheter 20 mm/s), for
 //! `--steps` control steps (150) from reset, with `iterations_per_substep` = `--iters` and
 //! `substeps` = `--substeps` (defaults: configs/sim.toml). Prints control steps/s, mean Gauss–Newton iterations per
@@ -113,6 +114,7 @@ fn nav(
     targets: usize,
     record: Option<&str>,
     replay: Option<&str>,
+    sim_toml: &str,
 ) -> anyhow::Result<()> {
     let replayed: Option<Recorded> = match replay {
         Some(path) => Some(
@@ -135,7 +137,7 @@ fn nav(
     let lumen = Arc::new(Lumen::new(&anatomy));
     let gw = DeviceConfig::load(Path::new("configs/devices/guidewire.toml"))?;
     let cath = DeviceConfig::load(Path::new("configs/devices/catheter.toml"))?;
-    let mut cfg = SimConfig::load(Path::new("configs/sim.toml"))?;
+    let mut cfg = SimConfig::load(Path::new(sim_toml))?;
     if let Some(n) = iters {
         cfg.iterations_per_substep = n;
     }
@@ -305,6 +307,7 @@ fn main() -> anyhow::Result<()> {
     let (mut iters, mut substeps, mut steps, mut only) = (None, None, 150usize, String::new());
     let mut targets = 20usize;
     let (mut record, mut replay) = (None, None);
+    let mut sim_toml = String::from("configs/sim.toml");
     while let Some(a) = args.next() {
         let mut val = || args.next().with_context(|| format!("{a} needs a value"));
         match a.as_str() {
@@ -315,6 +318,7 @@ fn main() -> anyhow::Result<()> {
             "--targets" => targets = val()?.parse()?,
             "--record-actions" => record = Some(val()?),
             "--replay-actions" => replay = Some(val()?),
+            "--sim" => sim_toml = val()?,
             other => anyhow::bail!("unknown argument {other}"),
         }
     }
@@ -325,6 +329,7 @@ fn main() -> anyhow::Result<()> {
             targets,
             record.as_deref(),
             replay.as_deref(),
+            &sim_toml,
         );
     }
     if only != "rod" {

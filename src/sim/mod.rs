@@ -56,6 +56,10 @@ pub struct SimConfig {
     /// A substep's equilibrium is accepted when no free node has a net force above this (N).
     #[serde(default = "default_force_tolerance")]
     pub force_tolerance_n: f64,
+    /// Width of the smoothed onset of the wall penalty (mm; 0 = plain penalty), see
+    /// [`rod::Contact::energy`].
+    #[serde(default)]
+    pub contact_smoothing_mm: f64,
     /// Catheter insertion at reset (mm).
     pub initial_insertion_mm: f64,
     /// How far the guidewire tip starts ahead of the catheter tip (mm).
@@ -83,6 +87,7 @@ impl Default for SimConfig {
             contact_stiffness_n_per_mm: 50.0,
             axial_stiffness_n: 200.0,
             force_tolerance_n: default_force_tolerance(),
+            contact_smoothing_mm: 0.0,
             initial_insertion_mm: 10.0,
             initial_wire_lead_mm: default_wire_lead(),
         }
@@ -105,6 +110,7 @@ impl SimConfig {
             ),
             ("axial_stiffness_n", cfg.axial_stiffness_n > 0.0),
             ("force_tolerance_n", cfg.force_tolerance_n > 0.0),
+            ("contact_smoothing_mm", cfg.contact_smoothing_mm >= 0.0),
             ("initial_insertion_mm", cfg.initial_insertion_mm >= 0.0),
             ("initial_wire_lead_mm", cfg.initial_wire_lead_mm.is_finite()),
         ];
@@ -259,6 +265,7 @@ impl Simulator {
             stiffness: self.cfg.contact_stiffness_n_per_mm,
             friction: 0.0,
             slip_epsilon: 0.01,
+            smoothing: self.cfg.contact_smoothing_mm,
         };
         let _ = self.rod.solve(
             &Loads::default(),
@@ -357,6 +364,7 @@ impl Simulator {
                 stiffness: self.cfg.contact_stiffness_n_per_mm,
                 friction: self.cfg.friction,
                 slip_epsilon: 0.01,
+                smoothing: self.cfg.contact_smoothing_mm,
             };
             let solved = self.rod.solve(
                 &Loads::default(),

@@ -14,8 +14,10 @@
 //! - bending: ½ (EI/ℓ) |κb − κ̄b|² per interior node, κb = 2 e₀×e₁ / (|e₀||e₁| + e₀·e₁) the
 //!   discrete curvature binormal, ℓ the Voronoi length, κ̄b the rest curvature (world frame;
 //!   the caller orients it with the device's rotation, see `sim`);
-//! - wall contact, penalty: ½ k_c max(0, d + r)² per node (d: signed distance to the lumen
-//!   wall, r: node outer radius), normal force k_c max(0, d + r);
+//! - wall contact, penalty per node on the penetration p = d + r (d: signed distance to the
+//!   lumen wall, r: node outer radius): normal force k_c p, with its onset smoothed over
+//!   |p| < δ (force k_c (p + δ)²/4δ there, [`Contact::energy`]) so the contact stiffness is
+//!   continuous; δ = 0 gives the plain ½ k_c max(0, p)²;
 //! - Coulomb friction, lagged and regularised (as in IPC, Li et al. 2020): ½ w |P u|² with u
 //!   the node's displacement since the previous substep, P the tangent projector and
 //!   w = μ F_n / max(|P u|, ε), updated every iteration, so the converged friction force is
@@ -79,6 +81,51 @@ pub struct Contact<'a> {
     pub friction: f64,
     /// Slip below which friction is static (mm).
     pub slip_epsilon: f64,
+    /// Width δ (mm) of the smoothed onset of the penalty (0 = the plain ½ k_c max(0, p)²).
+    pub smoothing: f64,
+}
+
+impl Contact<'_> {
+    /// Penalty energy (N·mm) at penetration `p` (mm). With δ > 0 the normal force
+    /// k_c (p + δ)² / 4δ ramps in over |p| < δ and is k_c p beyond, so force and stiffness
+    /// are continuous (the plain penalty's stiffness jumps from 0 to k_c at contact).
+    #[inline]
+    pub fn energy(&self, p: f64) -> f64 {
+        let (k, d) = (self.stiffness, self.smoothing);
+        if p <= -d {
+            0.0
+        } else if p < d {
+            k * (p + d).powi(3) / (12.0 * d)
+        } else {
+            0.5 * k * p * p + k * d * d / 6.0
+        }
+    }
+
+    /// Normal force (N) at penetration `p` (mm): the energy's derivative.
+    #[inline]
+    pub fn force(&self, p: f64) -> f64 {
+        let (k, d) = (self.stiffness, self.smoothing);
+        if p <= -d {
+            0.0
+        } else if p < d {
+            k * (p + d).powi(2) / (4.0 * d)
+        } else {
+            k * p
+        }
+    }
+
+    /// Contact stiffness (N/mm) at penetration `p` (mm): the force's derivative.
+    #[inline]
+    pub fn stiffness_at(&self, p: f64) -> f64 {
+        let (k, d) = (self.stiffness, self.smoothing);
+        if p <= -d {
+            0.0
+        } else if p < d {
+            k * (p + d) / (2.0 * d)
+        } else {
+            k
+        }
+    }
 }
 
 /// Solver settings.
@@ -261,12 +308,10 @@ impl Rod {
                 // Distances are 1-Lipschitz: a node that moved less than its clearance at the
                 // last query cannot penetrate, so it needs no new query.
                 let moved = (x[j] - ws.contact_at[j]).norm();
-                if ws.contact_pen[j] + moved > 0.0 {
+                if ws.contact_pen[j] + moved > -c.smoothing {
                     let q = c.lumen.query(&x[j], self.radius[j]);
                     (tq.queried[j], tq.pen[j], tq.normal[j]) = (true, q.penetration, q.normal);
-                    if q.penetration > 0.0 {
-                        e += 0.5 * c.stiffness * q.penetration * q.penetration;
-                    }
+                    e += c.energy(q.penetration);
                 }
             }
         }
@@ -349,7 +394,9 @@ impl Rod {
                 for j in self.fixed..n {
                     // A node that moved less than its clearance at its last query is still
                     // clear of the wall (distances are 1-Lipschitz): keep the cached bound.
-                    if it > 0 && ws.contact_pen[j] + (self.x[j] - ws.contact_at[j]).norm() < 0.0 {
+                    if it > 0
+                        && ws.contact_pen[j] + (self.x[j] - ws.contact_at[j]).norm() < -c.smoothing
+                    {
                         ws.normal_force[j] = 0.0;
                         ws.friction_w[j] = 0.0;
                         continue;
@@ -368,7 +415,7 @@ impl Rod {
                     ws.contact_pen[j] = q.penetration;
                     ws.contact_normal[j] = q.normal;
                     ws.contact_at[j] = self.x[j];
-                    let fn_ = c.stiffness * q.penetration.max(0.0);
+                    let fn_ = c.force(q.penetration);
                     ws.normal_force[j] = fn_;
                     if fn_ > 0.0 && c.friction > 0.0 {
                         let u = self.x[j] - slip_ref[j];
@@ -473,11 +520,7 @@ impl Rod {
         }
         if let Some(c) = contact {
             for j in self.fixed..n {
-                ws.normal_force[j] = c.stiffness
-                    * c.lumen
-                        .query(&self.x[j], self.radius[j])
-                        .penetration
-                        .max(0.0);
+                ws.normal_force[j] = c.force(c.lumen.query(&self.x[j], self.radius[j]).penetration);
             }
         }
         Ok(SolveReport {
@@ -565,9 +608,14 @@ impl Rod {
         if let Some(c) = contact {
             for j in f..n {
                 let (pen, normal) = (ws.contact_pen[j], ws.contact_normal[j]);
-                if pen > 0.0 {
-                    add_g(g, j, &(normal * (c.stiffness * pen)));
-                    add_h(h, j, j, &(normal * normal.transpose() * c.stiffness));
+                if pen > -c.smoothing {
+                    add_g(g, j, &(normal * c.force(pen)));
+                    add_h(
+                        h,
+                        j,
+                        j,
+                        &(normal * normal.transpose() * c.stiffness_at(pen)),
+                    );
                 }
                 let w = ws.friction_w[j];
                 if w > 0.0 {
@@ -586,6 +634,53 @@ impl Rod {
             let (_, grad) = end_angle(&(x[n - 1] - x[n - 2]), m);
             add_g(g, n - 1, &(-grad * m.moment));
             add_g(g, n - 2, &(grad * m.moment));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tube_lumen() -> Lumen {
+        let a = crate::sim::validate::straight_tube_anatomy(3.0);
+        Lumen::new(&a)
+    }
+
+    /// The smoothed penalty: force = dE/dp and stiffness = dF/dp (central differences), both
+    /// continuous at ±δ, and the plain penalty ½ k max(0, p)² for δ = 0.
+    #[test]
+    fn contact_penalty_derivatives_and_continuity() {
+        let lumen = tube_lumen();
+        for d in [0.0, 0.05] {
+            let c = Contact {
+                lumen: &lumen,
+                stiffness: 50.0,
+                friction: 0.0,
+                slip_epsilon: 0.01,
+                smoothing: d,
+            };
+            let h = 1e-6;
+            for p in [-0.2, -0.04, -0.01, 0.0, 0.02, 0.049, 0.3] {
+                let fd = (c.energy(p + h) - c.energy(p - h)) / (2.0 * h);
+                assert!((fd - c.force(p)).abs() < 1e-4, "δ {d}, p {p}: {fd} vs {}", c.force(p));
+                if p != 0.0 || d > 0.0 {
+                    let kd = (c.force(p + h) - c.force(p - h)) / (2.0 * h);
+                    assert!((kd - c.stiffness_at(p)).abs() < 1e-3, "δ {d}, p {p}");
+                }
+            }
+            if d > 0.0 {
+                for edge in [-d, d] {
+                    let (a, b) = (edge - 1e-9, edge + 1e-9);
+                    assert!((c.energy(a) - c.energy(b)).abs() < 1e-7);
+                    assert!((c.force(a) - c.force(b)).abs() < 1e-6);
+                    assert!((c.stiffness_at(a) - c.stiffness_at(b)).abs() < 1e-5);
+                }
+                assert!(c.force(-d) == 0.0 && c.force(0.0) > 0.0);
+            } else {
+                assert_eq!(c.energy(0.3), 0.5 * 50.0 * 0.09);
+                assert_eq!(c.force(-0.01), 0.0);
+            }
         }
     }
 }
