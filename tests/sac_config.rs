@@ -44,6 +44,7 @@ fn invalid_values_name_the_field() {
     for (text, field) in [
         ("tau = 0.0", "tau"),
         ("gamma = 1.5", "gamma"),
+        ("reward_scale = 0.0", "reward_scale"),
         ("embedder = \"lstm\"\nembedder_size = 0", "embedder_size"),
         ("hidden = []", "hidden"),
         ("batch_size = 0", "batch_size"),

@@ -42,6 +42,10 @@ pub struct SacConfig {
     pub update_to_data: f64,
     /// Discount factor γ.
     pub gamma: f32,
+    /// Factor on every reward in the critics' targets (Haarnoja et al. 2018's "reward
+    /// scale"): sets the reward's weight against the entropy bonus. Logged returns stay
+    /// unscaled.
+    pub reward_scale: f32,
     /// Polyak coefficient τ of the target critics (and target embedder).
     pub tau: f32,
     /// Adam learning rate of the critics and the embedder.
@@ -83,6 +87,7 @@ impl Default for SacConfig {
             burn_in: 0,
             update_to_data: 1.0,
             gamma: 0.99,
+            reward_scale: 1.0,
             tau: 0.005,
             q_lr: 1e-3,
             policy_lr: 1e-3,
@@ -138,6 +143,9 @@ impl SacConfig {
         }
         if !(0.0..=1.0).contains(&self.gamma) {
             return bad("gamma", "must be in [0, 1]");
+        }
+        if !(self.reward_scale > 0.0 && self.reward_scale.is_finite()) {
+            return bad("reward_scale", "must be a finite number > 0");
         }
         if !(self.tau > 0.0 && self.tau <= 1.0) {
             return bad("tau", "must be in (0, 1]");

@@ -423,7 +423,7 @@ impl Sac {
         let cur0 = batch.burn_in * b;
         let nxt0 = cur0 + b;
         let ls = self.log_std_bounds();
-        let gamma = self.cfg.gamma;
+        let (gamma, scale) = (self.cfg.gamma, self.cfg.reward_scale);
         let w = &batch.weight;
         let wsum = w.iter().sum::<f32>().max(1.0);
         let alpha = self.alpha();
@@ -454,7 +454,7 @@ impl Sac {
         s.y.clear();
         for r in 0..n {
             let soft_v = q1t[(r, 0)].min(q2t[(r, 0)]) - alpha * s.next.logp[r];
-            s.y.push(batch.rew[r] + gamma * (1.0 - batch.done[r]) * soft_v);
+            s.y.push(scale * batch.rew[r] + gamma * (1.0 - batch.done[r]) * soft_v);
         }
 
         // ---- 2. critics (Q1 also trains the embedder) ----

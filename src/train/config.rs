@@ -77,9 +77,44 @@ pub struct TrainConfig {
     /// Write the evaluation episodes' tip trajectories (`trajectories/eval-STEP.csv`).
     #[serde(default = "default_true")]
     pub trajectories: bool,
+    /// SAC's reward scale per reward kind (sets `sac.reward_scale` for the run's reward).
+    #[serde(default)]
+    pub reward_scale: RewardScale,
     /// SAC hyperparameters, incl. `seed`, `total_steps`, `eval_every`, `eval_episodes`.
     #[serde(default)]
     pub sac: SacConfig,
+}
+
+/// `[reward_scale]`: the factor on each reward in SAC's critic targets (its weight against
+/// the entropy bonus; the rewards themselves, and every logged return, are the paper's). R1
+/// and R3 are ~0.005 per step while the IRL reward R2 is ~10, hence separate values.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardScale {
+    pub dense: f32,
+    pub irl: f32,
+    pub shaped: f32,
+}
+
+impl Default for RewardScale {
+    fn default() -> Self {
+        RewardScale {
+            dense: 1.0,
+            irl: 1.0,
+            shaped: 1.0,
+        }
+    }
+}
+
+impl RewardScale {
+    /// The scale of `kind`.
+    pub fn of(&self, kind: RewardKind) -> f32 {
+        match kind {
+            RewardKind::Dense => self.dense,
+            RewardKind::Irl => self.irl,
+            RewardKind::Shaped => self.shaped,
+        }
+    }
 }
 
 fn default_env() -> PathBuf {
@@ -112,6 +147,7 @@ impl Default for TrainConfig {
             eval_threads: 0,
             checkpoint_every: default_checkpoint_every(),
             trajectories: true,
+            reward_scale: RewardScale::default(),
             sac: SacConfig::default(),
         }
     }
@@ -161,6 +197,18 @@ impl TrainConfig {
         }
         if self.workers > 64 {
             return bad("workers", "must be <= 64");
+        }
+        for (name, v) in [
+            ("dense", self.reward_scale.dense),
+            ("irl", self.reward_scale.irl),
+            ("shaped", self.reward_scale.shaped),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return bad(
+                    &format!("reward_scale.{name}"),
+                    "must be a finite number > 0",
+                );
+            }
         }
         Ok(())
     }

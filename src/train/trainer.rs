@@ -147,6 +147,7 @@ pub fn train_run(
 
     let step0 = state.as_ref().map_or(0, |s| s.step);
     let mut sac_cfg = cfg.sac.clone();
+    sac_cfg.reward_scale = cfg.reward_scale.of(cfg.reward);
     // A resumed session draws fresh update noise (the networks come from the checkpoint).
     sac_cfg.seed = cfg.sac.seed.wrapping_add(step0.wrapping_mul(0x9E37_79B9));
     let mut sac = Sac::new(&sac_cfg, env.obs_dim(), env.act_dim());
@@ -214,11 +215,13 @@ pub fn train_run(
 
 fn config_text(cfg: &TrainConfig) -> String {
     let abs = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
-    let resolved = TrainConfig {
+    let mut resolved = TrainConfig {
         env: abs(&cfg.env),
         irl_models: abs(&cfg.irl_models),
         ..cfg.clone()
     };
+    // The scale this run's SAC uses.
+    resolved.sac.reward_scale = cfg.reward_scale.of(cfg.reward);
     format!(
         "# Resolved training config of this run (mtnav {}); `mtnav train --resume` reads it.\n{}",
         env!("CARGO_PKG_VERSION"),
