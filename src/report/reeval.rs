@@ -8,26 +8,14 @@ use std::path::Path;
 use super::ReportError;
 use super::error::io;
 use crate::train::EvalSummary;
-use crate::train::rundir::EVAL_TARGETS_HEADER;
+use crate::train::rundir::{EVAL_TARGETS_HEADER, eval_target_row};
 
 /// Writes `summary`'s episodes as `RUN/best_heldout.csv` (atomic).
 pub fn write(run_dir: &Path, step: u64, summary: &EvalSummary) -> Result<(), ReportError> {
     let mut out = String::from(EVAL_TARGETS_HEADER);
     out.push('\n');
     for e in &summary.episodes {
-        let _ = writeln!(
-            out,
-            "{step},{},{},{},{},{:.3},{:.2},{:.4},{:.4},{}",
-            e.index,
-            e.target,
-            u8::from(e.success),
-            e.steps,
-            e.procedure_time_s,
-            100.0 * e.path_ratio,
-            e.ret,
-            e.max_contact_force_n,
-            u8::from(e.sim_error)
-        );
+        let _ = writeln!(out, "{}", eval_target_row(step, e));
     }
     let path = run_dir.join(super::runs::REEVAL_CSV);
     crate::atomic::write(&path, out.as_bytes()).map_err(io(&path, "cannot write"))

@@ -42,6 +42,22 @@ pub const EVAL_TARGETS_HEADER: &str = "step,episode,target,success,steps,procedu
 pub const TRAJECTORY_HEADER: &str =
     "episode,target,success,t_s,gw_x,gw_y,gw_z,cath_x,cath_y,cath_z,gw_xp,gw_zp,cath_xp,cath_zp";
 
+/// One `eval_targets.csv` row (no newline) for an evaluation episode at exploration `step`.
+pub fn eval_target_row(step: u64, e: &super::eval::EvalEpisode) -> String {
+    format!(
+        "{step},{},{},{},{},{:.3},{:.2},{:.4},{:.4},{}",
+        e.index,
+        e.target,
+        u8::from(e.success),
+        e.steps,
+        e.procedure_time_s,
+        100.0 * e.path_ratio,
+        e.ret,
+        e.max_contact_force_n,
+        u8::from(e.sim_error)
+    )
+}
+
 /// The best evaluation so far (the paper compares models at their best evaluation).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BestEval {
@@ -219,20 +235,8 @@ pub fn log_eval(
     )
     .map_err(io(&run_dir.join(EVAL_CSV), "cannot write"))?;
     for e in &s.episodes {
-        writeln!(
-            logs.eval_targets,
-            "{step},{},{},{},{},{:.3},{:.2},{:.4},{:.4},{}",
-            e.index,
-            e.target,
-            u8::from(e.success),
-            e.steps,
-            e.procedure_time_s,
-            100.0 * e.path_ratio,
-            e.ret,
-            e.max_contact_force_n,
-            u8::from(e.sim_error)
-        )
-        .map_err(io(&run_dir.join(EVAL_TARGETS_CSV), "cannot write"))?;
+        writeln!(logs.eval_targets, "{}", eval_target_row(step, e))
+            .map_err(io(&run_dir.join(EVAL_TARGETS_CSV), "cannot write"))?;
     }
     Ok(())
 }
