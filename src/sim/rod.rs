@@ -663,7 +663,11 @@ mod tests {
             let h = 1e-6;
             for p in [-0.2, -0.04, -0.01, 0.0, 0.02, 0.049, 0.3] {
                 let fd = (c.energy(p + h) - c.energy(p - h)) / (2.0 * h);
-                assert!((fd - c.force(p)).abs() < 1e-4, "δ {d}, p {p}: {fd} vs {}", c.force(p));
+                assert!(
+                    (fd - c.force(p)).abs() < 1e-4,
+                    "δ {d}, p {p}: {fd} vs {}",
+                    c.force(p)
+                );
                 if p != 0.0 || d > 0.0 {
                     let kd = (c.force(p + h) - c.force(p - h)) / (2.0 * h);
                     assert!((kd - c.stiffness_at(p)).abs() < 1e-3, "δ {d}, p {p}");
