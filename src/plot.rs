@@ -199,11 +199,22 @@ pub fn register_font() {
 
 /// Writes a scene to `path` (.png or .svg), about `height_px` tall, equal aspect.
 pub fn save(scene: &Scene, path: &Path, height_px: u32) -> Result<(), PlotError> {
-    register_font();
     let (lo, hi) = scene.bounds();
     let aspect = (hi[0] - lo[0]) / (hi[1] - lo[1]);
     let plot_h = height_px.saturating_sub(110).max(100);
     let width = ((plot_h as f64 * aspect) as u32 + 130).max(420);
+    save_figure(path, (width, height_px), &SceneFigure { scene, lo, hi })
+}
+
+/// A figure that can draw itself on any plotters backend.
+pub trait Figure {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
+}
+
+/// Draws `figure` at `size` (px) to `path`, PNG or SVG by the extension, atomically
+/// (temporary name, then rename).
+pub fn save_figure(path: &Path, size: (u32, u32), figure: &impl Figure) -> Result<(), PlotError> {
+    register_font();
     let name = path.display().to_string();
     let err = |e: String| PlotError::Draw {
         path: name.clone(),
@@ -217,18 +228,30 @@ pub fn save(scene: &Scene, path: &Path, height_px: u32) -> Result<(), PlotError>
     let tmp = crate::atomic::temp_path(path);
     match ext.as_str() {
         "png" => {
-            let root = BitMapBackend::new(&tmp, (width, height_px)).into_drawing_area();
-            draw(scene, &root, lo, hi).map_err(err)?;
+            let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+            figure.draw(&root).map_err(err)?;
             root.present().map_err(|e| err(e.to_string()))?;
         }
         "svg" => {
-            let root = SVGBackend::new(&tmp, (width, height_px)).into_drawing_area();
-            draw(scene, &root, lo, hi).map_err(err)?;
+            let root = SVGBackend::new(&tmp, size).into_drawing_area();
+            figure.draw(&root).map_err(err)?;
             root.present().map_err(|e| err(e.to_string()))?;
         }
         _ => return Err(PlotError::Format { path: name }),
     }
     std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+}
+
+struct SceneFigure<'a> {
+    scene: &'a Scene,
+    lo: [f64; 2],
+    hi: [f64; 2],
+}
+
+impl Figure for SceneFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        draw(self.scene, root, self.lo, self.hi)
+    }
 }
 
 fn rgb(c: Rgb) -> RGBColor {

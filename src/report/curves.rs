@@ -25,33 +25,21 @@ pub const PALETTE: [Rgb; 4] = [
 
 /// Writes a two-panel figure (a: success rate, b: path ratio) to `path` (.png or .svg).
 pub fn save(path: &Path, title: &str, series: &[Series]) -> Result<(), PlotError> {
-    crate::plot::register_font();
-    let name = path.display().to_string();
-    let err = |e: String| PlotError::Draw {
-        path: name.clone(),
-        cause: e,
-    };
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_ascii_lowercase();
-    let tmp = crate::atomic::temp_path(path);
-    let size = (1300, 520);
-    match ext.as_str() {
-        "png" => {
-            let root = BitMapBackend::new(&tmp, size).into_drawing_area();
-            draw(&root, title, series).map_err(err)?;
-            root.present().map_err(|e| err(e.to_string()))?;
-        }
-        "svg" => {
-            let root = SVGBackend::new(&tmp, size).into_drawing_area();
-            draw(&root, title, series).map_err(err)?;
-            root.present().map_err(|e| err(e.to_string()))?;
-        }
-        _ => return Err(PlotError::Format { path: name }),
+    crate::plot::save_figure(path, (1300, 520), &Curves { title, series })
+}
+
+struct Curves<'a> {
+    title: &'a str,
+    series: &'a [Series],
+}
+
+impl crate::plot::Figure for Curves<'_> {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+    ) -> Result<(), String> {
+        draw(root, self.title, self.series)
     }
-    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
 }
 
 fn draw<DB: DrawingBackend>(
