@@ -197,12 +197,19 @@ impl ScriptedController {
     }
 }
 
-/// One scripted episode through the environment: the final info and both tips after reset
-/// and after every control step ([guidewire, catheter], mm, simulation frame).
+/// One scripted episode through the environment: the final info, both tips after reset
+/// and after every control step ([guidewire, catheter], mm, simulation frame), and the
+/// environment's transitions (observations o₀…oₙ, normalised actions, rewards of the
+/// environment's reward) for learning from the expert.
 #[derive(Debug, Clone)]
 pub struct ScriptedEpisode {
     pub info: crate::env::Info,
     pub tips: Vec<[Vec3; 2]>,
+    pub obs: Vec<crate::env::Obs>,
+    pub actions: Vec<[f64; crate::env::ACT_DIM]>,
+    pub rewards: Vec<f64>,
+    /// The episode ended at the target (no bootstrapping from the last observation).
+    pub terminated: bool,
 }
 
 /// Resets `env` to `target` with `seed` and lets the scripted expert (default parameters)
@@ -212,7 +219,23 @@ pub fn run_episode(
     target: &crate::env::TargetRef,
     seed: u64,
 ) -> Result<ScriptedEpisode, crate::env::EnvError> {
-    env.reset_to(target, seed)?;
+    run_episode_noisy(env, target, seed, 0.0)
+}
+
+/// [`run_episode`] with Gaussian noise of standard deviation `noise` added to every
+/// normalised action component (then clamped to [−1, 1]; the stored action is the applied
+/// one), drawn from `seed`: the expert then also shows how it recovers from states off its
+/// own path (noise injection as in DART, Laskey et al. 2017). The expert transitions of
+/// `mtnav train`.
+pub fn run_episode_noisy(
+    env: &mut crate::env::MtEnv,
+    target: &crate::env::TargetRef,
+    seed: u64,
+    noise: f64,
+) -> Result<ScriptedEpisode, crate::env::EnvError> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let obs0 = env.reset_to(target, seed)?;
     let anatomy = env.anatomy().clone();
     let (_, t) = target.resolve(&anatomy)?;
     let mut ctl = ScriptedController::new(&anatomy, t.pos, ScriptedParams::default());
@@ -223,7 +246,14 @@ pub fn run_episode(
             env.sim().tip(DeviceId::Catheter),
         ]
     };
-    let mut out = vec![tips(env)];
+    let mut ep = ScriptedEpisode {
+        info: env.info().clone(),
+        tips: vec![tips(env)],
+        obs: vec![obs0],
+        actions: Vec::new(),
+        rewards: Vec::new(),
+        terminated: false,
+    };
     loop {
         let act = ctl.act(&anatomy, env.sim());
         let a = [
@@ -231,14 +261,24 @@ pub fn run_episode(
             act[0].rotation_rad_s / limits.max_rotation_rad_s,
             act[1].translation_mm_s / limits.max_translation_mm_s,
             act[1].rotation_rad_s / limits.max_rotation_rad_s,
-        ];
+        ]
+        .map(|x| {
+            let e: f64 = if noise > 0.0 {
+                noise * rng.sample::<f64, _>(rand_distr::StandardNormal)
+            } else {
+                0.0
+            };
+            (x + e).clamp(-1.0, 1.0)
+        });
         let tr = env.step_checked(&a)?;
-        out.push(tips(env));
+        ep.tips.push(tips(env));
+        ep.actions.push(a);
+        ep.rewards.push(tr.reward);
+        ep.obs.push(tr.obs);
         if tr.terminated || tr.truncated {
-            return Ok(ScriptedEpisode {
-                info: tr.info,
-                tips: out,
-            });
+            ep.info = tr.info;
+            ep.terminated = tr.terminated;
+            return Ok(ep);
         }
     }
 }

@@ -189,3 +189,65 @@ fn dense_embedder_option_runs() {
     train(&mut agent, &mut env, |_, _| Control::Continue);
     assert_ne!(flat(&agent.embedder), before);
 }
+
+/// Deterministic-action error against `target` along a fresh Pendulum episode.
+fn bc_error(agent: &Sac, target: f32) -> f32 {
+    let mut env = Pendulum::no_velocity();
+    let mut rng = StdRng::seed_from_u64(0);
+    let mut obs = env.reset(11);
+    let mut st = agent.initial_state();
+    let mut err = 0.0;
+    for _ in 0..50 {
+        let a = agent.act(&obs, &mut st, true, &mut rng);
+        err += (a[0] - target).abs() / 50.0;
+        obs = env.step(&[target]).obs;
+    }
+    err
+}
+
+#[test]
+fn behaviour_cloning_pulls_the_policy_to_the_demonstrated_actions() {
+    // Demonstrations: a constant action 0.6; online data: a sinusoidal action.
+    let online = filled_replay(true);
+    let mut env = Pendulum::no_velocity();
+    let mut demo = EpisodeReplay::new(env.obs_dim(), 1, 10_000);
+    for e in 0..3u64 {
+        demo.start_episode(&env.reset(100 + e));
+        for _ in 0..200 {
+            let st = env.step(&[0.6]);
+            demo.push(
+                &[0.6],
+                st.reward as f32,
+                &st.obs,
+                st.terminated,
+                st.truncated,
+            );
+        }
+    }
+    let train_with = |bc_weight: f32| {
+        let cfg = SacConfig {
+            bc_weight,
+            ..small_lstm_cfg()
+        };
+        let mut agent = Sac::new(&cfg, 2, 1);
+        let mut batch = SeqBatch::new();
+        let mut rng = StdRng::seed_from_u64(5);
+        let mut bc_loss = f32::NAN;
+        for _ in 0..300 {
+            online.sample_with(&demo, 4, 8, cfg.seq_len, cfg.burn_in, &mut rng, &mut batch);
+            bc_loss = agent.update(&batch).bc_loss;
+        }
+        (bc_error(&agent, 0.6), bc_loss)
+    };
+    let (plain, plain_loss) = train_with(0.0);
+    let (cloned, cloned_loss) = train_with(1.0);
+    assert_eq!(plain_loss, 0.0, "no BC loss without bc_weight");
+    assert!(
+        cloned_loss > 0.0 && cloned_loss < 0.05,
+        "BC loss {cloned_loss}"
+    );
+    assert!(
+        cloned < 0.2 && cloned < 0.5 * plain,
+        "BC should imitate the demonstrations: |a - 0.6| = {cloned} with BC, {plain} without"
+    );
+}

@@ -131,3 +131,32 @@ fn pendulum_matches_gymnasium_step() {
     // Reset is deterministic per seed.
     assert_eq!(Pendulum::new().reset(42), Pendulum::new().reset(42));
 }
+
+#[test]
+fn sample_with_draws_the_first_windows_from_the_other_buffer() {
+    // Online episodes have observation[0] = 0 or 1, the "demonstration" episode 9.
+    let mut online = EpisodeReplay::new(2, 1, 1000);
+    fill(&mut online, 0, 6, false);
+    fill(&mut online, 1, 6, true);
+    let mut demo = EpisodeReplay::new(2, 1, 1000);
+    fill(&mut demo, 9, 8, true);
+    let mut rng = StdRng::seed_from_u64(3);
+    let mut b = SeqBatch::new();
+    let (bs, k, burn, n_demo) = (16, 2, 1, 5);
+    online.sample_with(&demo, n_demo, bs, k, burn, &mut rng, &mut b);
+    assert_eq!(b.demo_windows, n_demo);
+    for s in 0..bs {
+        // The first trained transition is always real; its observation names the episode.
+        let ep = b.obs[(burn * bs + s, 0)];
+        if s < n_demo {
+            assert_eq!(ep, 9.0, "window {s} should come from the demonstrations");
+        } else {
+            assert!(
+                ep == 0.0 || ep == 1.0,
+                "window {s} should be online, got {ep}"
+            );
+        }
+    }
+    online.sample(bs, k, burn, &mut rng, &mut b);
+    assert_eq!(b.demo_windows, 0);
+}

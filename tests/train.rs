@@ -301,3 +301,56 @@ fn shipped_config_loads_and_rejects_unknown_keys() {
     assert_eq!("shaped".parse::<RewardKind>().unwrap(), RewardKind::Shaped);
     assert!("sparse".parse::<RewardKind>().is_err());
 }
+
+#[test]
+fn expert_replay_holds_the_scripted_expert_and_is_thread_independent() {
+    use mtnav::rl::SeqBatch;
+    use mtnav::train::{ExpertConfig, expert_replay};
+    use rand::SeedableRng;
+    let dir = tmp_dir("expert");
+    let cfg = tiny_config(&dir, 0, 150);
+    let env = MtEnv::load(&cfg.env).unwrap();
+    let xc = ExpertConfig {
+        episodes: 3,
+        batch_fraction: 0.5,
+        action_noise: 0.3,
+    };
+    let (r1, s1) = expert_replay(&env, &xc, 1).unwrap();
+    let (r2, s2) = expert_replay(&env, &xc, 2).unwrap();
+    // 60-step timeout: no expert episode reaches a ~600 mm target, all are full length.
+    assert_eq!((s1.episodes, s1.successes, s1.transitions), (3, 0, 180));
+    assert_eq!(r1.len(), 180);
+    // The expert pushes up the aorta at full speed: well past a third of the path in 8 s
+    // (random actions stay near the insertion).
+    assert!(s1.path_ratio_pct > 30.0, "path ratio {}", s1.path_ratio_pct);
+    assert_eq!(s1.path_ratio_pct, s2.path_ratio_pct);
+    let sample = |r: &mtnav::rl::EpisodeReplay| {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+        let mut b = SeqBatch::new();
+        r.sample(16, 4, 2, &mut rng, &mut b);
+        (b.obs, b.act, b.rew)
+    };
+    assert_eq!(sample(&r1), sample(&r2), "same replay on 1 and 2 threads");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn run_with_expert_replay_and_behaviour_cloning_completes() {
+    let dir = tmp_dir("expert-run");
+    let mut cfg = tiny_config(&dir, 0, 150);
+    cfg.expert.episodes = 2;
+    cfg.sac.bc_weight = 0.4;
+    let mut seen = None;
+    train_run(&cfg, &dir.join("run"), false, &mut |e| {
+        if let Event::Expert(x) = e {
+            seen = Some(x.transitions);
+        }
+    })
+    .unwrap();
+    assert_eq!(seen, Some(120));
+    let json = std::fs::read_to_string(dir.join("run/expert.json")).unwrap();
+    assert!(json.contains("\"transitions\": 120"), "{json}");
+    let resolved = std::fs::read_to_string(dir.join("run/config.toml")).unwrap();
+    assert!(resolved.contains("[expert]") && resolved.contains("bc_weight = 0.4"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

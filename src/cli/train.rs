@@ -90,8 +90,15 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> "),
     );
-    let mut observer = |e: &Event| {
-        match e {
+    // Lines above the bar; on a non-terminal (a log file) the bar is hidden, so to stderr.
+    let say = |line: String| {
+        if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
+    };
+    let mut observer = |e: &Event| match e {
         Event::Progress(p) => {
             bar.set_position(p.step.min(p.total_steps));
             let last = p
@@ -103,18 +110,25 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             ));
         }
         Event::EvalStarted { step } => bar.set_message(format!("evaluating at step {step} ...")),
-        Event::Eval(r) => bar.println(format!(
+        Event::ExpertStarted { episodes } => bar.set_message(format!(
+            "scripted expert: {episodes} episodes for the replay ..."
+        )),
+        Event::Expert(x) => say(format!(
+            "expert replay: {} scripted-expert episodes on the training targets, {} reached the target, {} transitions [{:.0} s]",
+            x.episodes, x.successes, x.transitions, x.wall_s
+        )),
+        Event::Eval(r) => say(format!(
             "eval {} @ {} steps ({:.0} s wall): success rate {:.1} %, procedure time {}, path ratio {:.1} %{} [{:.0} s]",
             r.eval,
             r.step,
             r.wall_s,
             r.success_rate_pct,
-            r.procedure_time_s.map_or("-".into(), |p| format!("{p:.1} s")),
+            r.procedure_time_s
+                .map_or("-".into(), |p| format!("{p:.1} s")),
             r.path_ratio_pct,
             if r.best { "  (best)" } else { "" },
             r.eval_wall_s
         )),
-    }
     };
     let rep = train_run(&cfg, &run_dir, a.resume, &mut observer)?;
     bar.finish_and_clear();

@@ -69,6 +69,13 @@ pub struct SacConfig {
     pub log_std_max: f32,
     /// Global gradient-norm clip for each optimiser step (0 = off).
     pub grad_clip: f32,
+    /// Behaviour cloning on the batch's demonstration windows ([`SeqBatch::demo_windows`]):
+    /// the policy loss adds `bc_weight · max(mean|Q|, 1) · mean ‖tanh μ − a‖²` over them
+    /// (TD3+BC's Q-normalised weighting, Fujimoto & Gu 2021: their α = 2.5 is 0.4 here).
+    /// 0 = pure SAC.
+    ///
+    /// [`SeqBatch::demo_windows`]: crate::rl::SeqBatch::demo_windows
+    pub bc_weight: f32,
     /// Environment steps between evaluations / progress callbacks.
     pub eval_every: u64,
     /// Deterministic evaluation episodes per evaluation.
@@ -100,6 +107,7 @@ impl Default for SacConfig {
             log_std_min: -20.0,
             log_std_max: 2.0,
             grad_clip: 0.0,
+            bc_weight: 0.0,
             eval_every: 2_000,
             eval_episodes: 10,
         }
@@ -161,6 +169,9 @@ impl SacConfig {
             if !(v > 0.0 && v.is_finite()) {
                 return bad(f, "must be > 0");
             }
+        }
+        if !(self.bc_weight >= 0.0 && self.bc_weight.is_finite()) {
+            return bad("bc_weight", "must be a finite number >= 0");
         }
         if !(self.init_alpha > 0.0) {
             return bad("init_alpha", "must be > 0");

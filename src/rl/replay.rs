@@ -63,6 +63,8 @@ pub struct SeqBatch {
     pub done: Vec<f32>,
     /// Loss weight: 1.0 for a real transition, 0.0 for padding, `K·B`.
     pub weight: Vec<f32>,
+    /// Windows `0..demo_windows` come from demonstrations ([`EpisodeReplay::sample_with`]).
+    pub demo_windows: usize,
 }
 
 impl SeqBatch {
@@ -78,6 +80,7 @@ impl SeqBatch {
             rew: Vec::new(),
             done: Vec::new(),
             weight: Vec::new(),
+            demo_windows: 0,
         }
     }
 
@@ -198,59 +201,90 @@ impl EpisodeReplay {
         rng: &mut R,
         out: &mut SeqBatch,
     ) {
+        self.sample_with(self, 0, batch, seq_len, burn_in, rng, out);
+    }
+
+    /// Like [`sample`](Self::sample), but the first `n_other` windows come from `other`
+    /// (e.g. expert demonstrations: RLPD's symmetric sampling of offline and online data,
+    /// Ball et al. 2023). Panics if a buffer that is sampled from is empty.
+    #[allow(clippy::too_many_arguments)]
+    pub fn sample_with<R: Rng + ?Sized>(
+        &self,
+        other: &EpisodeReplay,
+        n_other: usize,
+        batch: usize,
+        seq_len: usize,
+        burn_in: usize,
+        rng: &mut R,
+        out: &mut SeqBatch,
+    ) {
         assert!(
-            self.transitions > 0,
-            "EpisodeReplay::sample on an empty buffer"
+            other.obs_dim == self.obs_dim && other.act_dim == self.act_dim,
+            "EpisodeReplay::sample_with: buffers of different dimensions"
         );
         let (od, ad) = (self.obs_dim, self.act_dim);
         let window = burn_in + seq_len + 1;
         out.batch = batch;
         out.seq_len = seq_len;
         out.burn_in = burn_in;
+        out.demo_windows = n_other.min(batch);
         ensure_shape(&mut out.obs, window * batch, od);
         ensure_shape(&mut out.act, seq_len * batch, ad);
         out.obs_mask.resize(window * batch, 0.0);
         for v in [&mut out.rew, &mut out.done, &mut out.weight] {
             v.resize(seq_len * batch, 0.0);
         }
-        let first = self.episodes.front().map_or(0, |e| e.start);
         for b in 0..batch {
-            let g = first + rng.random_range(0..self.transitions as u64);
-            let ei = self.episodes.partition_point(|e| e.start <= g) - 1;
-            let ep = &self.episodes[ei];
-            let n = ep.len(ad) as i64;
-            let t0 = (g - ep.start) as i64;
-            for p in 0..window {
-                let idx = t0 - burn_in as i64 + p as i64;
-                let row = p * batch + b;
-                let valid = idx >= 0 && idx <= n;
-                out.obs_mask[row] = if valid { 1.0 } else { 0.0 };
-                for k in 0..od {
-                    out.obs[(row, k)] = if valid {
-                        ep.obs[idx as usize * od + k]
-                    } else {
-                        0.0
-                    };
-                }
-            }
-            for k in 0..seq_len {
-                let t = t0 + k as i64;
-                let row = k * batch + b;
-                let valid = t < n;
-                out.weight[row] = if valid { 1.0 } else { 0.0 };
-                out.rew[row] = if valid { ep.rew[t as usize] } else { 0.0 };
-                out.done[row] = if valid && ep.terminated && t == n - 1 {
-                    1.0
+            let src = if b < n_other { other } else { self };
+            src.fill_window(b, rng, out);
+        }
+    }
+
+    /// Draws one window into column `b` of `out` (shaped by the caller).
+    fn fill_window<R: Rng + ?Sized>(&self, b: usize, rng: &mut R, out: &mut SeqBatch) {
+        assert!(
+            self.transitions > 0,
+            "EpisodeReplay::sample on an empty buffer"
+        );
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let (batch, seq_len, burn_in) = (out.batch, out.seq_len, out.burn_in);
+        let window = burn_in + seq_len + 1;
+        let first = self.episodes.front().map_or(0, |e| e.start);
+        let g = first + rng.random_range(0..self.transitions as u64);
+        let ei = self.episodes.partition_point(|e| e.start <= g) - 1;
+        let ep = &self.episodes[ei];
+        let n = ep.len(ad) as i64;
+        let t0 = (g - ep.start) as i64;
+        for p in 0..window {
+            let idx = t0 - burn_in as i64 + p as i64;
+            let row = p * batch + b;
+            let valid = idx >= 0 && idx <= n;
+            out.obs_mask[row] = if valid { 1.0 } else { 0.0 };
+            for k in 0..od {
+                out.obs[(row, k)] = if valid {
+                    ep.obs[idx as usize * od + k]
                 } else {
                     0.0
                 };
-                for j in 0..ad {
-                    out.act[(row, j)] = if valid {
-                        ep.act[t as usize * ad + j]
-                    } else {
-                        0.0
-                    };
-                }
+            }
+        }
+        for k in 0..seq_len {
+            let t = t0 + k as i64;
+            let row = k * batch + b;
+            let valid = t < n;
+            out.weight[row] = if valid { 1.0 } else { 0.0 };
+            out.rew[row] = if valid { ep.rew[t as usize] } else { 0.0 };
+            out.done[row] = if valid && ep.terminated && t == n - 1 {
+                1.0
+            } else {
+                0.0
+            };
+            for j in 0..ad {
+                out.act[(row, j)] = if valid {
+                    ep.act[t as usize * ad + j]
+                } else {
+                    0.0
+                };
             }
         }
     }

@@ -50,6 +50,8 @@ pub struct Losses {
     pub alpha: f32,
     /// −mean log π of the policy's actions (a Monte-Carlo entropy estimate).
     pub entropy: f32,
+    /// Mean ‖tanh μ − a‖² over the demonstration transitions (0 without behaviour cloning).
+    pub bc_loss: f32,
     /// Mean Q1 of the replayed transitions.
     pub q_mean: f32,
 }
@@ -566,6 +568,24 @@ impl Sac {
                 };
             }
         }
+        // Behaviour cloning on the demonstration windows (`bc_weight`, TD3+BC weighting).
+        let mut bc_loss = 0.0f32;
+        if self.cfg.bc_weight > 0.0 && batch.demo_windows > 0 {
+            let qabs = ((0..n).map(|r| w[r] * s.minq[r].abs()).sum::<f32>() / wsum).max(1.0);
+            let rows: Vec<usize> = (0..n)
+                .filter(|&r| r % b < batch.demo_windows && w[r] > 0.0)
+                .collect();
+            let lam = self.cfg.bc_weight * qabs / rows.len().max(1) as f32;
+            let pol = self.policy.output();
+            for &r in &rows {
+                for j in 0..ad {
+                    let m = pol[(r, j)].tanh();
+                    let d = m - batch.act[(r, j)];
+                    bc_loss += d * d / rows.len() as f32;
+                    s.d_pol[(r, j)] += lam * 2.0 * d * (1.0 - m * m);
+                }
+            }
+        }
         zero_grad(&mut self.policy);
         self.policy.backward(s.d_pol.as_ref(), true, false);
         {
@@ -597,6 +617,7 @@ impl Sac {
             alpha: self.alpha(),
             entropy: -mean_logp,
             q_mean: qsum / wsum,
+            bc_loss,
         }
     }
 

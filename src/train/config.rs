@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::TrainError;
+use super::expert::ExpertConfig;
 use crate::env::Tracking;
 use crate::rl::SacConfig;
 
@@ -80,6 +81,10 @@ pub struct TrainConfig {
     /// SAC's reward scale per reward kind (sets `sac.reward_scale` for the run's reward).
     #[serde(default)]
     pub reward_scale: RewardScale,
+    /// Scripted-expert transitions in the replay (`[expert]`, [`super::expert`]; not in
+    /// the paper; absent = off).
+    #[serde(default)]
+    pub expert: ExpertConfig,
     /// SAC hyperparameters, incl. `seed`, `total_steps`, `eval_every`, `eval_episodes`.
     #[serde(default)]
     pub sac: SacConfig,
@@ -148,6 +153,7 @@ impl Default for TrainConfig {
             checkpoint_every: default_checkpoint_every(),
             trajectories: true,
             reward_scale: RewardScale::default(),
+            expert: ExpertConfig::default(),
             sac: SacConfig::default(),
         }
     }
@@ -197,6 +203,12 @@ impl TrainConfig {
         }
         if self.workers > 64 {
             return bad("workers", "must be <= 64");
+        }
+        if !(0.0..1.0).contains(&self.expert.batch_fraction) {
+            return bad("expert.batch_fraction", "must be in [0, 1)");
+        }
+        if !(self.expert.action_noise >= 0.0 && self.expert.action_noise.is_finite()) {
+            return bad("expert.action_noise", "must be a finite number >= 0");
         }
         for (name, v) in [
             ("dense", self.reward_scale.dense),

@@ -5,12 +5,13 @@
 //! weights and evaluation trajectories; resume after a kill.
 //!
 //! Read in this order: [`config`] (`configs/train.toml`), [`reward`] (the one place that
-//! builds the reward), [`eval`] (held-out evaluation), [`rundir`] (files of a run),
+//! builds the reward), [`expert`] (scripted-expert transitions in the replay), [`eval`] (held-out evaluation), [`rundir`] (files of a run),
 //! [`trainer`] (the loop, the workers, resume — its module docs say what is kept).
 
 pub mod config;
 mod error;
 pub mod eval;
+pub mod expert;
 pub mod reward;
 pub mod rundir;
 pub mod trainer;
@@ -18,6 +19,7 @@ pub mod trainer;
 pub use config::{RewardKind, TrainConfig};
 pub use error::TrainError;
 pub use eval::{EvalEpisode, EvalSummary, eval_targets, evaluate_heldout};
+pub use expert::{ExpertConfig, ExpertStats, expert_replay};
 pub use reward::{SHAPING_ALPHA, load_irl, make_reward, make_reward_with};
 pub use rundir::{BestEval, CheckpointState};
 pub use trainer::{EvalRecord, Event, ProgressInfo, TrainReport, policy_snapshot, train_run};

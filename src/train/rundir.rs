@@ -14,6 +14,7 @@
 //!   best_eval.json         that evaluation's metrics
 //!   final.safetensors (+ .json)   policy at the end of the run
 //!   trajectories/eval-STEP.csv    tip trajectories of every evaluation episode
+//!   expert.json            what the scripted-expert replay holds (with `[expert]` on)
 //! ```
 //!
 //! Every file but the CSVs (appended row by row, flushed before each checkpoint) is written

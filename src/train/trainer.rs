@@ -40,6 +40,7 @@ use rand::{Rng, SeedableRng};
 
 use super::error::io;
 use super::eval::{EvalSummary, evaluate_heldout};
+use super::expert::{ExpertStats, expert_replay};
 use super::rundir::{self, BestEval, CheckpointState, Logs};
 use super::{TrainConfig, TrainError, make_reward};
 use crate::anatomy::Split;
@@ -55,6 +56,10 @@ pub enum Event {
     EvalStarted { step: u64 },
     /// An evaluation finished.
     Eval(EvalRecord),
+    /// The scripted-expert replay is about to be built (`episodes` episodes) ...
+    ExpertStarted { episodes: usize },
+    /// ... and is ready.
+    Expert(ExpertStats),
 }
 
 #[derive(Clone, Debug)]
@@ -145,6 +150,21 @@ pub fn train_run(
     }
     let logs = Logs::open(run_dir)?;
 
+    // Building the expert replay is part of the run's wall time (every session).
+    let setup = Instant::now();
+    let expert = if cfg.expert.episodes > 0 {
+        observer(&Event::ExpertStarted {
+            episodes: cfg.expert.episodes,
+        });
+        let (replay, stats) = expert_replay(&env, &cfg.expert, cfg.eval_threads)?;
+        let json = serde_json::to_string_pretty(&stats).unwrap_or_default();
+        rundir::write_atomic(&run_dir.join("expert.json"), json.as_bytes())?;
+        observer(&Event::Expert(stats));
+        Some(replay)
+    } else {
+        None
+    };
+
     let step0 = state.as_ref().map_or(0, |s| s.step);
     let mut sac_cfg = cfg.sac.clone();
     sac_cfg.reward_scale = cfg.reward_scale.of(cfg.reward);
@@ -159,12 +179,13 @@ pub fn train_run(
         cfg: cfg.clone(),
         run_dir: run_dir.to_path_buf(),
         replay: EpisodeReplay::new(env.obs_dim(), env.act_dim(), cfg.sac.buffer_size),
+        expert,
         batch: SeqBatch::new(),
         sample_rng: StdRng::seed_from_u64(cfg.sac.seed ^ 0x0BA7_C400 ^ step0),
         step: step0,
         episodes: state.as_ref().map_or(0, |s| s.episodes),
         evals: state.as_ref().map_or(0, |s| s.evals),
-        wall0: state.as_ref().map_or(0.0, |s| s.wall_s),
+        wall0: state.as_ref().map_or(0.0, |s| s.wall_s) + setup.elapsed().as_secs_f64(),
         start: Instant::now(),
         eval_time: 0.0,
         next_eval: state.as_ref().map_or(cfg.sac.eval_every, |s| s.next_eval),
@@ -309,6 +330,8 @@ struct Learner {
     run_dir: PathBuf,
     sac: Sac,
     replay: EpisodeReplay,
+    /// Scripted-expert transitions (`[expert]`), sampled beside `replay`.
+    expert: Option<EpisodeReplay>,
     batch: SeqBatch,
     sample_rng: StdRng,
     step: u64,
@@ -355,7 +378,13 @@ impl Learner {
 
     fn update_once(&mut self) {
         let c = &self.cfg.sac;
-        self.replay.sample(
+        let (other, n_other) = match &self.expert {
+            Some(e) => (e, self.cfg.expert.windows_of(c.batch_size)),
+            None => (&self.replay, 0),
+        };
+        self.replay.sample_with(
+            other,
+            n_other,
             c.batch_size,
             c.seq_len,
             c.burn_in,

@@ -1,0 +1,155 @@
+//! Expert transitions in the replay (learning from demonstrations; not in the paper).
+//!
+//! The paper's SAC learns from its own exploration only and needed ~5.5e6 steps. Here, before
+//! training, the scripted expert ([`crate::scripted`], the demonstrator of `mtnav record
+//! --auto`) drives `[expert] episodes` episodes through the run's own environment (same
+//! tracking, same reward) on the *training* targets, cycling them in anatomy order (episode
+//! `i` → training target `i mod 40`, reset seed [`EXPERT_SEED`]` + i`; the simulator's start
+//! is deterministic, so after the first pass over the targets each episode adds Gaussian
+//! noise of `action_noise` to the expert's normalised actions and the expert corrects from
+//! where the noise takes it — DART-style noise injection). Those transitions sit
+//! in a second replay that is never evicted, and every update draws `batch_fraction` of its
+//! windows from it and the rest from the agent's own replay (RLPD's symmetric sampling, Ball
+//! et al. 2023, "Efficient online reinforcement learning with offline data"). The held-out
+//! targets are never driven. `episodes = 0` is the paper's SAC.
+//!
+//! The expert replay is a pure function of the environment config and the episode count, so
+//! a resumed run rebuilds it instead of checkpointing it.
+
+use serde::{Deserialize, Serialize};
+
+use super::TrainError;
+use crate::anatomy::Split;
+use crate::env::{MtEnv, list_targets};
+use crate::rl::{Env, EpisodeReplay};
+
+/// Reset seed of expert episode 0.
+pub const EXPERT_SEED: u64 = 2_000_000;
+
+/// `[expert]` of `configs/train.toml`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExpertConfig {
+    /// Scripted-expert episodes on the training targets put in the expert replay (0 = off).
+    pub episodes: usize,
+    /// Share of each update's windows drawn from the expert replay, in [0, 1).
+    pub batch_fraction: f64,
+    /// Standard deviation of the noise on the normalised actions of episodes after the
+    /// first pass over the training targets (the first pass is noise-free).
+    pub action_noise: f64,
+}
+
+impl Default for ExpertConfig {
+    fn default() -> Self {
+        ExpertConfig {
+            episodes: 0,
+            batch_fraction: 0.5,
+            action_noise: 0.3,
+        }
+    }
+}
+
+impl ExpertConfig {
+    /// Windows of a `batch`-window update that come from the expert replay.
+    pub fn windows_of(&self, batch: usize) -> usize {
+        if self.episodes == 0 {
+            0
+        } else {
+            ((self.batch_fraction * batch as f64).round() as usize).min(batch.saturating_sub(1))
+        }
+    }
+}
+
+/// What the expert replay holds (the run directory's `expert.json`).
+#[derive(Clone, Debug, Serialize)]
+pub struct ExpertStats {
+    pub episodes: usize,
+    pub successes: usize,
+    pub transitions: usize,
+    /// Mean path ratio (%) of the expert episodes.
+    pub path_ratio_pct: f64,
+    pub wall_s: f64,
+}
+
+/// Drives `cfg.episodes` scripted-expert episodes through clones of `env` on `threads`
+/// threads (0 = one per core) and returns them as a replay (capacity: all of them).
+pub fn expert_replay(
+    env: &MtEnv,
+    cfg: &ExpertConfig,
+    threads: usize,
+) -> Result<(EpisodeReplay, ExpertStats), TrainError> {
+    let t0 = std::time::Instant::now();
+    let targets = list_targets(env.anatomy(), Split::Train);
+    let n = if targets.is_empty() { 0 } else { cfg.episodes };
+    let threads = if threads == 0 {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        threads
+    }
+    .clamp(1, n.max(1));
+    type Episodes = Vec<(usize, crate::scripted::ScriptedEpisode)>;
+    let results: Vec<Result<Episodes, TrainError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|k| {
+                let mut env = env.clone();
+                let targets = &targets;
+                s.spawn(move || {
+                    (k..n)
+                        .step_by(threads)
+                        .map(|i| {
+                            let t = &targets[i % targets.len()];
+                            let noise = if i < targets.len() {
+                                0.0
+                            } else {
+                                cfg.action_noise
+                            };
+                            let seed = EXPERT_SEED + i as u64;
+                            crate::scripted::run_episode_noisy(&mut env, t, seed, noise)
+                                .map(|ep| (i, ep))
+                                .map_err(TrainError::from)
+                        })
+                        .collect()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("expert thread panicked"))
+            .collect()
+    });
+    let mut eps = Vec::with_capacity(n);
+    for r in results {
+        eps.extend(r?);
+    }
+    eps.sort_by_key(|(i, _)| *i);
+    let to_f32 = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+    let total: usize = eps.iter().map(|(_, e)| e.actions.len()).sum();
+    let mut replay = EpisodeReplay::new(env.obs_dim(), env.act_dim(), total.max(1));
+    let (mut successes, mut ratio) = (0, 0.0);
+    for (_, ep) in &eps {
+        successes += usize::from(ep.info.success);
+        ratio += ep.info.path_ratio;
+        replay.start_episode(&to_f32(&ep.obs[0]));
+        let len = ep.actions.len();
+        for t in 0..len {
+            let last = t + 1 == len;
+            replay.push(
+                &to_f32(&ep.actions[t]),
+                ep.rewards[t] as f32,
+                &to_f32(&ep.obs[t + 1]),
+                last && ep.terminated,
+                last && !ep.terminated,
+            );
+        }
+    }
+    Ok((
+        replay,
+        ExpertStats {
+            episodes: eps.len(),
+            successes,
+            transitions: total,
+            path_ratio_pct: 100.0 * ratio / eps.len().max(1) as f64,
+            wall_s: t0.elapsed().as_secs_f64(),
+        },
+    ))
+}
