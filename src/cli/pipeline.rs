@@ -69,6 +69,8 @@ fn quick_config(cfg: &mut TrainConfig) {
     s.seq_len = 4;
     s.burn_in = 4;
     cfg.checkpoint_every = 1_500;
+    // A few expert episodes (one is ~1 s of simulation), not the full replay.
+    cfg.expert.episodes = cfg.expert.episodes.min(10);
 }
 
 fn abs(p: &Path) -> anyhow::Result<PathBuf> {

@@ -37,7 +37,7 @@ pub const EVAL_TARGETS_CSV: &str = "eval_targets.csv";
 pub const CHECKPOINT_JSON: &str = "checkpoint.json";
 pub const CONFIG_TOML: &str = "config.toml";
 
-pub const TRAIN_HEADER: &str = "step,episode,worker,target,return,length,success,path_ratio_pct,updates,q1_loss,q2_loss,policy_loss,alpha_loss,alpha,entropy,q_mean,steps_per_s,wall_s";
+pub const TRAIN_HEADER: &str = "step,episode,worker,target,return,length,success,path_ratio_pct,updates,q1_loss,q2_loss,policy_loss,alpha_loss,alpha,entropy,q_mean,bc_loss,steps_per_s,wall_s";
 pub const EVAL_HEADER: &str = "eval,step,wall_s,updates,episodes,success_rate_pct,procedure_time_s,path_ratio_pct,mean_return,eval_wall_s,best";
 pub const EVAL_TARGETS_HEADER: &str = "step,episode,target,success,steps,procedure_time_s,path_ratio_pct,return,max_contact_force_n,sim_error";
 pub const TRAJECTORY_HEADER: &str =

@@ -290,7 +290,7 @@ impl EpisodeData {
 #[derive(Default)]
 struct LossAcc {
     n: u32,
-    sum: [f64; 7],
+    sum: [f64; 8],
 }
 
 impl LossAcc {
@@ -303,6 +303,7 @@ impl LossAcc {
             l.alpha,
             l.entropy,
             l.q_mean,
+            l.bc_loss,
         ];
         for (s, x) in self.sum.iter_mut().zip(v) {
             *s += f64::from(x);
@@ -311,7 +312,7 @@ impl LossAcc {
     }
     fn take_csv(&mut self) -> String {
         let out = if self.n == 0 {
-            ",,,,,,".to_string()
+            ",,,,,,,".to_string()
         } else {
             let n = f64::from(self.n);
             self.sum
