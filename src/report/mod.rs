@@ -98,6 +98,18 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
             }
         }
     }
+    let with_expert = runs
+        .iter()
+        .filter(|r| r.expert_episodes > 0 || r.bc_weight > 0.0)
+        .count();
+    if with_expert > 0 {
+        notes.push(format!(
+            "{with_expert} of {} runs learned from the scripted expert (expert replay and/or \
+             behaviour cloning; not in the paper, see the Runs table): their rows measure more \
+             than the paper's reward comparison",
+            runs.len()
+        ));
+    }
     // A pipeline's runs sit one level deeper.
     if let Ok(rd) = std::fs::read_dir(&opts.runs_dir) {
         let mut nested: Vec<PathBuf> = rd
@@ -382,8 +394,8 @@ fn markdown(
 
     s.push_str("## Runs\n\n");
     s.push_str(
-        "| Run | Reward | Tracking | Seed | Trained / total steps | Evaluations | Best at | Success rate (%) | Procedure time (s) | Path ratio (%) | Wall time (h) |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| Run | Reward | Tracking | Seed | Expert replay | Trained / total steps | Evaluations | Best at | Success rate (%) | Procedure time (s) | Path ratio (%) | Wall time (h) |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in runs {
         let b = r.best_eval();
@@ -393,9 +405,15 @@ fn markdown(
         } else {
             " (unfinished)"
         };
+        // Learning from the scripted expert is not in the paper: say so per run.
+        let expert = if r.expert_episodes == 0 && r.bc_weight == 0.0 {
+            "– (paper's SAC)".to_string()
+        } else {
+            format!("{} episodes, BC {}", r.expert_episodes, r.bc_weight)
+        };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {trained} / {}{state} | {} | {} | {:.1} | {} | {:.1} | {} |",
+            "| {} | {} | {} | {} | {expert} | {trained} / {}{state} | {} | {} | {:.1} | {} | {:.1} | {} |",
             r.name,
             r.reward,
             r.tracking,

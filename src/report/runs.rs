@@ -50,6 +50,10 @@ pub struct Run {
     pub reward: RewardKind,
     pub tracking: Tracking,
     pub seed: u64,
+    /// Scripted-expert episodes in the replay (`[expert] episodes`, 0 = the paper's SAC)
+    /// and the behaviour-cloning weight (`sac.bc_weight`).
+    pub expert_episodes: usize,
+    pub bc_weight: f32,
     /// `sac.total_steps` of the config.
     pub total_steps: u64,
     /// Exploration steps of the last checkpoint (`None` without a readable checkpoint.json).
@@ -158,6 +162,8 @@ pub fn load_run(dir: &Path) -> Result<Run, ReportError> {
         reward: cfg.reward,
         tracking: cfg.tracking,
         seed: cfg.sac.seed,
+        expert_episodes: cfg.expert.episodes,
+        bc_weight: cfg.sac.bc_weight,
         total_steps: cfg.sac.total_steps,
         trained_steps: ckpt.as_ref().map(|c| c.step),
         wall_s: ckpt.as_ref().map(|c| c.wall_s),
