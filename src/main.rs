@@ -107,6 +107,10 @@ enum Command {
         /// Run directory (default runs/REWARD-TRACKING-seedS).
         #[arg(long)]
         run_dir: Option<PathBuf>,
+        /// The paper's SAC: learn from own exploration only (sets `[expert] episodes = 0` and
+        /// `sac.bc_weight = 0`; the shipped config learns from the scripted expert too).
+        #[arg(long)]
+        paper_sac: bool,
         /// Continue the run in --run-dir from its last checkpoint.
         #[arg(long)]
         resume: bool,
@@ -427,6 +431,7 @@ fn main() -> ExitCode {
             seed,
             workers,
             run_dir,
+            paper_sac,
             resume,
         } => cli::train::train(&cli::train::TrainArgs {
             config: &config,
@@ -436,6 +441,7 @@ fn main() -> ExitCode {
             seed,
             workers,
             run_dir: run_dir.as_deref(),
+            paper_sac,
             resume,
         }),
         Command::Eval {

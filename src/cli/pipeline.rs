@@ -227,6 +227,7 @@ pub fn run(a: &PipelineArgs) -> anyhow::Result<()> {
                 seed: (!resume).then_some(seed),
                 workers: None,
                 run_dir: Some(&run_dir),
+                paper_sac: false,
                 resume,
             })?;
         }

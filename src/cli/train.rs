@@ -19,6 +19,7 @@ pub struct TrainArgs<'a> {
     pub seed: Option<u64>,
     pub workers: Option<usize>,
     pub run_dir: Option<&'a Path>,
+    pub paper_sac: bool,
     pub resume: bool,
 }
 
@@ -34,6 +35,7 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             ("--reward", a.reward.is_some()),
             ("--tracking", a.tracking.is_some()),
             ("--seed", a.seed.is_some()),
+            ("--paper-sac", a.paper_sac),
         ] {
             if set {
                 eprintln!("note: {flag} is ignored with --resume (the run's config.toml decides)");
@@ -62,6 +64,10 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
         }
         if let Some(w) = a.workers {
             cfg.workers = w;
+        }
+        if a.paper_sac {
+            cfg.expert.episodes = 0;
+            cfg.sac.bc_weight = 0.0;
         }
         cfg.validate(a.config)?;
         let dir = a.run_dir.map(Path::to_path_buf).unwrap_or_else(|| {
