@@ -225,8 +225,8 @@ pub fn run_episode(
 /// [`run_episode`] with Gaussian noise of standard deviation `noise` added to every
 /// normalised action component (then clamped to [−1, 1]; the stored action is the applied
 /// one), drawn from `seed`: the expert then also shows how it recovers from states off its
-/// own path (noise injection as in DART, Laskey et al. 2017). The expert transitions of
-/// `mtnav train`.
+/// own path (noise injection as in DART, Laskey et al. 2017, which however labels with the
+/// clean action). The expert transitions of `mtnav train`.
 pub fn run_episode_noisy(
     env: &mut crate::env::MtEnv,
     target: &crate::env::TargetRef,

@@ -354,3 +354,18 @@ fn run_with_expert_replay_and_behaviour_cloning_completes() {
     assert!(resolved.contains("[expert]") && resolved.contains("bc_weight = 0.4"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn appending_to_a_csv_of_another_column_layout_is_a_clear_error() {
+    let dir = tmp_dir("header");
+    std::fs::write(dir.join("train.csv"), "step,episode,old_layout\n1,1,0\n").unwrap();
+    let err = match rundir::Logs::open(&dir) {
+        Ok(_) => panic!("opened a train.csv of another layout"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        err.contains("train.csv") && err.contains("start a new run directory"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

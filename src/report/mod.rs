@@ -98,10 +98,7 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
             }
         }
     }
-    let with_expert = runs
-        .iter()
-        .filter(|r| r.expert_episodes > 0 || r.bc_weight > 0.0)
-        .count();
+    let with_expert = runs.iter().filter(|r| r.expert_active).count();
     if with_expert > 0 {
         notes.push(format!(
             "{with_expert} of {} runs learned from the scripted expert (expert replay and/or \
@@ -406,7 +403,7 @@ fn markdown(
             " (unfinished)"
         };
         // Learning from the scripted expert is not in the paper: say so per run.
-        let expert = if r.expert_episodes == 0 && r.bc_weight == 0.0 {
+        let expert = if !r.expert_active {
             "– (paper's SAC)".to_string()
         } else {
             format!("{} episodes, BC {}", r.expert_episodes, r.bc_weight)

@@ -50,8 +50,9 @@ pub struct Run {
     pub reward: RewardKind,
     pub tracking: Tracking,
     pub seed: u64,
-    /// Scripted-expert episodes in the replay (`[expert] episodes`, 0 = the paper's SAC)
-    /// and the behaviour-cloning weight (`sac.bc_weight`).
+    /// Whether the run learned from the scripted expert (its replay is sampled; not in the
+    /// paper), with `[expert] episodes` and the behaviour-cloning weight `sac.bc_weight`.
+    pub expert_active: bool,
     pub expert_episodes: usize,
     pub bc_weight: f32,
     /// `sac.total_steps` of the config.
@@ -162,6 +163,7 @@ pub fn load_run(dir: &Path) -> Result<Run, ReportError> {
         reward: cfg.reward,
         tracking: cfg.tracking,
         seed: cfg.sac.seed,
+        expert_active: cfg.expert.windows_of(cfg.sac.batch_size) > 0,
         expert_episodes: cfg.expert.episodes,
         bc_weight: cfg.sac.bc_weight,
         total_steps: cfg.sac.total_steps,

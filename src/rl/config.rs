@@ -70,8 +70,10 @@ pub struct SacConfig {
     /// Global gradient-norm clip for each optimiser step (0 = off).
     pub grad_clip: f32,
     /// Behaviour cloning on the batch's demonstration windows ([`SeqBatch::demo_windows`]):
-    /// the policy loss adds `bc_weight · max(mean|Q|, 1) · mean ‖tanh μ − a‖²` over them
-    /// (TD3+BC's Q-normalised weighting, Fujimoto & Gu 2021: their α = 2.5 is 0.4 here).
+    /// the policy loss adds `bc_weight · max(mean|Q|, 1) · mean ‖tanh μ − a‖²`, the squared
+    /// error summed over action components and averaged over the demonstration transitions
+    /// (Q-normalised as in TD3+BC, Fujimoto & Gu 2021; per demonstration row 0.4 pulls about
+    /// 8× as hard as their α = 2.5 with half the batch from demonstrations and 4 actions).
     /// 0 = pure SAC.
     ///
     /// [`SeqBatch::demo_windows`]: crate::rl::SeqBatch::demo_windows

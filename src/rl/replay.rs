@@ -155,6 +155,24 @@ impl EpisodeReplay {
         });
     }
 
+    /// Stores a whole episode: `(n + 1) · obs_dim` observations o₀…oₙ, `n · act_dim`
+    /// actions, `n` rewards; the last transition is terminal if `terminated`, else truncated.
+    pub fn push_episode(&mut self, obs: &[f32], act: &[f32], rew: &[f32], terminated: bool) {
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        self.start_episode(&obs[..od]);
+        let n = rew.len();
+        for t in 0..n {
+            let last = t + 1 == n;
+            self.push(
+                &act[t * ad..(t + 1) * ad],
+                rew[t],
+                &obs[(t + 1) * od..(t + 2) * od],
+                last && terminated,
+                last && !terminated,
+            );
+        }
+    }
+
     /// Appends a transition to the open episode; closes it if `terminated || truncated`.
     pub fn push(
         &mut self,

@@ -1,13 +1,14 @@
 //! Expert transitions in the replay (learning from demonstrations; not in the paper).
 //!
 //! The paper's SAC learns from its own exploration only and needed ~5.5e6 steps. Here, before
-//! training, the scripted expert ([`crate::scripted`], the demonstrator of `mtnav record
-//! --auto`) drives `[expert] episodes` episodes through the run's own environment (same
+//! training, the scripted expert ([`crate::scripted`], the controller behind `mtnav record
+//! --auto`, here with continuous actions rather than the recording's discrete set) drives `[expert] episodes` episodes through the run's own environment (same
 //! tracking, same reward) on the *training* targets, cycling them in anatomy order (episode
 //! `i` → training target `i mod 40`, reset seed [`EXPERT_SEED`]` + i`; the simulator's start
 //! is deterministic, so after the first pass over the targets each episode adds Gaussian
 //! noise of `action_noise` to the expert's normalised actions and the expert corrects from
-//! where the noise takes it — DART-style noise injection). Those transitions sit
+//! where the noise takes it: noise injection as in DART, except that the stored action — also
+//! the behaviour-cloning target — is the applied, noisy one). Those transitions sit
 //! in a second replay that is never evicted, and every update draws `batch_fraction` of its
 //! windows from it and the rest from the agent's own replay (RLPD's symmetric sampling, Ball
 //! et al. 2023, "Efficient online reinforcement learning with offline data"). The held-out
@@ -50,7 +51,8 @@ impl Default for ExpertConfig {
 }
 
 impl ExpertConfig {
-    /// Windows of a `batch`-window update that come from the expert replay.
+    /// Windows of a `batch`-window update that come from the expert replay (0 = the expert is
+    /// inert: no replay is built).
     pub fn windows_of(&self, batch: usize) -> usize {
         if self.episodes == 0 {
             0
@@ -129,18 +131,10 @@ pub fn expert_replay(
     for (_, ep) in &eps {
         successes += usize::from(ep.info.success);
         ratio += ep.info.path_ratio;
-        replay.start_episode(&to_f32(&ep.obs[0]));
-        let len = ep.actions.len();
-        for t in 0..len {
-            let last = t + 1 == len;
-            replay.push(
-                &to_f32(&ep.actions[t]),
-                ep.rewards[t] as f32,
-                &to_f32(&ep.obs[t + 1]),
-                last && ep.terminated,
-                last && !ep.terminated,
-            );
-        }
+        let obs: Vec<f32> = ep.obs.iter().flat_map(|o| to_f32(o)).collect();
+        let act: Vec<f32> = ep.actions.iter().flat_map(|a| to_f32(a)).collect();
+        let rew: Vec<f32> = ep.rewards.iter().map(|&r| r as f32).collect();
+        replay.push_episode(&obs, &act, &rew, ep.terminated);
     }
     Ok((
         replay,

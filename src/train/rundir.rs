@@ -136,6 +136,20 @@ fn open_append(path: &Path, header: &str) -> Result<BufWriter<File>, TrainError>
         || std::fs::metadata(path)
             .map(|m| m.len() == 0)
             .unwrap_or(true);
+    if !fresh {
+        // Appending rows of another column layout (a run of an older mtnav) would shift them.
+        let text = std::fs::read_to_string(path).map_err(io(path, "cannot read"))?;
+        let found = text.lines().next().unwrap_or("");
+        if found != header {
+            return Err(TrainError::RunDir {
+                path: path.to_path_buf(),
+                msg: format!(
+                    "its columns `{found}` are not this mtnav's `{header}` (a run of another \
+                     version): start a new run directory"
+                ),
+            });
+        }
+    }
     let f = OpenOptions::new()
         .create(true)
         .append(true)

@@ -23,7 +23,8 @@
 //! next evaluation / checkpoint steps. Not kept: Adam moments (restart from zero), **the
 //! replay buffer (dropped)** — after a resume the learner waits until `heatup_steps` new
 //! transitions, collected by the restored policy (not random actions), are stored before it
-//! updates again — and the RNG streams, which are re-seeded from (`seed`, step) so a resumed
+//! updates again; the scripted-expert replay (`[expert]`) is rebuilt, identically, and its
+//! build time is added to the wall time of every session — and the RNG streams, which are re-seeded from (`seed`, step) so a resumed
 //! run is reproducible from its checkpoint but differs from an uninterrupted one. CSV rows
 //! logged after the checkpoint are removed before appending.
 
@@ -152,7 +153,7 @@ pub fn train_run(
 
     // Building the expert replay is part of the run's wall time (every session).
     let setup = Instant::now();
-    let expert = if cfg.expert.episodes > 0 {
+    let expert = if cfg.expert.windows_of(cfg.sac.batch_size) > 0 {
         observer(&Event::ExpertStarted {
             episodes: cfg.expert.episodes,
         });
@@ -399,20 +400,9 @@ impl Learner {
 
     /// Stores a finished episode's transitions (threaded mode).
     fn store(&mut self, ep: &EpisodeData) {
-        let (od, ad) = (self.sac.obs_dim, self.sac.act_dim);
-        self.replay.start_episode(&ep.obs[..od]);
-        let n = ep.len();
-        for t in 0..n {
-            let last = t + 1 == n;
-            self.replay.push(
-                &ep.act[t * ad..(t + 1) * ad],
-                ep.rew[t],
-                &ep.obs[(t + 1) * od..(t + 2) * od],
-                last && ep.terminated,
-                last && !ep.terminated,
-            );
-        }
-        self.step += n as u64;
+        self.replay
+            .push_episode(&ep.obs, &ep.act, &ep.rew, ep.terminated);
+        self.step += ep.len() as u64;
     }
 
     /// Bookkeeping after an episode's steps are counted: log, evaluate, checkpoint. Returns
