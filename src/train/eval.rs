@@ -84,44 +84,61 @@ pub fn evaluate_heldout<A: Act + Sync + ?Sized>(
             cause: "no held-out (test) targets to evaluate on".into(),
         }));
     }
+    let eps = parallel_episodes(env, episodes, threads, |env, i| {
+        run_eval_episode(
+            policy,
+            env,
+            &targets[i % targets.len()],
+            i,
+            record_trajectories,
+        )
+    })?;
+    Ok(summarise(eps, t0.elapsed().as_secs_f64()))
+}
+
+/// Runs episodes `0..n` split over `threads` threads (0 = one per core), each thread with its
+/// own clone of `env` (episode `i` on thread `i mod threads`); results in episode order, so
+/// they do not depend on the thread count when each episode is a function of `i`.
+pub(crate) fn parallel_episodes<T, F>(
+    env: &MtEnv,
+    n: usize,
+    threads: usize,
+    episode: F,
+) -> Result<Vec<T>, TrainError>
+where
+    T: Send,
+    F: Fn(&mut MtEnv, usize) -> Result<T, TrainError> + Sync,
+{
     let threads = if threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {
         threads
     }
-    .clamp(1, episodes.max(1));
-    let results: Vec<Result<Vec<EvalEpisode>, TrainError>> = std::thread::scope(|s| {
+    .clamp(1, n.max(1));
+    let results: Vec<Result<Vec<(usize, T)>, TrainError>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads)
             .map(|k| {
                 let mut env = env.clone();
-                let targets = &targets;
+                let episode = &episode;
                 s.spawn(move || {
-                    (k..episodes)
+                    (k..n)
                         .step_by(threads)
-                        .map(|i| {
-                            run_eval_episode(
-                                policy,
-                                &mut env,
-                                &targets[i % targets.len()],
-                                i,
-                                record_trajectories,
-                            )
-                        })
-                        .collect::<Result<Vec<_>, _>>()
+                        .map(|i| episode(&mut env, i).map(|r| (i, r)))
+                        .collect()
                 })
             })
             .collect();
         handles
             .into_iter()
-            .map(|h| h.join().expect("evaluation thread panicked"))
+            .map(|h| h.join().expect("episode thread panicked"))
             .collect()
     });
-    let mut eps = Vec::with_capacity(episodes);
+    let mut out = Vec::with_capacity(n);
     for r in results {
-        eps.extend(r?);
+        out.extend(r?);
     }
-    eps.sort_by_key(|e| e.index);
-    Ok(summarise(eps, t0.elapsed().as_secs_f64()))
+    out.sort_by_key(|(i, _)| *i);
+    Ok(out.into_iter().map(|(_, r)| r).collect())
 }
 
 /// The paper's metrics of a set of episodes.

@@ -83,52 +83,21 @@ pub fn expert_replay(
     let t0 = std::time::Instant::now();
     let targets = list_targets(env.anatomy(), Split::Train);
     let n = if targets.is_empty() { 0 } else { cfg.episodes };
-    let threads = if threads == 0 {
-        std::thread::available_parallelism().map_or(1, |n| n.get())
-    } else {
-        threads
-    }
-    .clamp(1, n.max(1));
-    type Episodes = Vec<(usize, crate::scripted::ScriptedEpisode)>;
-    let results: Vec<Result<Episodes, TrainError>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads)
-            .map(|k| {
-                let mut env = env.clone();
-                let targets = &targets;
-                s.spawn(move || {
-                    (k..n)
-                        .step_by(threads)
-                        .map(|i| {
-                            let t = &targets[i % targets.len()];
-                            let noise = if i < targets.len() {
-                                0.0
-                            } else {
-                                cfg.action_noise
-                            };
-                            let seed = EXPERT_SEED + i as u64;
-                            crate::scripted::run_episode_noisy(&mut env, t, seed, noise)
-                                .map(|ep| (i, ep))
-                                .map_err(TrainError::from)
-                        })
-                        .collect()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("expert thread panicked"))
-            .collect()
-    });
-    let mut eps = Vec::with_capacity(n);
-    for r in results {
-        eps.extend(r?);
-    }
-    eps.sort_by_key(|(i, _)| *i);
+    let eps = super::eval::parallel_episodes(env, n, threads, |env, i| {
+        let t = &targets[i % targets.len()];
+        let noise = if i < targets.len() {
+            0.0
+        } else {
+            cfg.action_noise
+        };
+        let seed = EXPERT_SEED + i as u64;
+        crate::scripted::run_episode_noisy(env, t, seed, noise).map_err(TrainError::from)
+    })?;
     let to_f32 = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
-    let total: usize = eps.iter().map(|(_, e)| e.actions.len()).sum();
+    let total: usize = eps.iter().map(|e| e.actions.len()).sum();
     let mut replay = EpisodeReplay::new(env.obs_dim(), env.act_dim(), total.max(1));
     let (mut successes, mut ratio) = (0, 0.0);
-    for (_, ep) in &eps {
+    for ep in &eps {
         successes += usize::from(ep.info.success);
         ratio += ep.info.path_ratio;
         let obs: Vec<f32> = ep.obs.iter().flat_map(|o| to_f32(o)).collect();
