@@ -572,16 +572,15 @@ impl Sac {
         let mut bc_loss = 0.0f32;
         if self.cfg.bc_weight > 0.0 && batch.demo_windows > 0 {
             let qabs = ((0..n).map(|r| w[r] * s.minq[r].abs()).sum::<f32>() / wsum).max(1.0);
-            let rows: Vec<usize> = (0..n)
-                .filter(|&r| r % b < batch.demo_windows && w[r] > 0.0)
-                .collect();
-            let lam = self.cfg.bc_weight * qabs / rows.len().max(1) as f32;
+            let is_demo = |r: usize| r % b < batch.demo_windows && w[r] > 0.0;
+            let count = (0..n).filter(|&r| is_demo(r)).count();
+            let lam = self.cfg.bc_weight * qabs / count.max(1) as f32;
             let pol = self.policy.output();
-            for &r in &rows {
+            for r in (0..n).filter(|&r| is_demo(r)) {
                 for j in 0..ad {
                     let m = pol[(r, j)].tanh();
                     let d = m - batch.act[(r, j)];
-                    bc_loss += d * d / rows.len() as f32;
+                    bc_loss += d * d / count as f32;
                     s.d_pol[(r, j)] += lam * 2.0 * d * (1.0 - m * m);
                 }
             }

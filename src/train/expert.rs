@@ -93,15 +93,14 @@ pub fn expert_replay(
         let seed = EXPERT_SEED + i as u64;
         crate::scripted::run_episode_noisy(env, t, seed, noise).map_err(TrainError::from)
     })?;
-    let to_f32 = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
     let total: usize = eps.iter().map(|e| e.actions.len()).sum();
     let mut replay = EpisodeReplay::new(env.obs_dim(), env.act_dim(), total.max(1));
     let (mut successes, mut ratio) = (0, 0.0);
     for ep in &eps {
         successes += usize::from(ep.info.success);
         ratio += ep.info.path_ratio;
-        let obs: Vec<f32> = ep.obs.iter().flat_map(|o| to_f32(o)).collect();
-        let act: Vec<f32> = ep.actions.iter().flat_map(|a| to_f32(a)).collect();
+        let obs: Vec<f32> = ep.obs.iter().flatten().map(|&x| x as f32).collect();
+        let act: Vec<f32> = ep.actions.iter().flatten().map(|&x| x as f32).collect();
         let rew: Vec<f32> = ep.rewards.iter().map(|&r| r as f32).collect();
         replay.push_episode(&obs, &act, &rew, ep.terminated);
     }

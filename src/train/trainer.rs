@@ -24,9 +24,10 @@
 //! replay buffer (dropped)** — after a resume the learner waits until `heatup_steps` new
 //! transitions, collected by the restored policy (not random actions), are stored before it
 //! updates again; the scripted-expert replay (`[expert]`) is rebuilt, identically, and its
-//! build time is added to the wall time of every session — and the RNG streams, which are re-seeded from (`seed`, step) so a resumed
-//! run is reproducible from its checkpoint but differs from an uninterrupted one. CSV rows
-//! logged after the checkpoint are removed before appending.
+//! build time is added to the wall time of every session — and the RNG streams, which are
+//! re-seeded from (`seed`, step) so a resumed run is reproducible from its checkpoint but
+//! differs from an uninterrupted one. CSV rows logged after the checkpoint are removed before
+//! appending.
 
 use std::collections::VecDeque;
 use std::io::Write;
@@ -313,7 +314,7 @@ impl LossAcc {
     }
     fn take_csv(&mut self) -> String {
         let out = if self.n == 0 {
-            ",,,,,,,".to_string()
+            ",".repeat(self.sum.len() - 1)
         } else {
             let n = f64::from(self.n);
             self.sum
