@@ -126,7 +126,11 @@ class KclMtVectorEnv(gym.vector.VectorEnv):
     Gymnasium's dict of arrays with ``_key`` masks.
     """
 
-    metadata = {"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
+    # Gymnasium 1.0 (the newest that Stable-Baselines3 2.4, the last SB3 for torch < 2.3, accepts)
+    # has next-step autoreset only and no AutoresetMode; 1.1+ asks vector envs to name it.
+    metadata = (
+        {"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP} if hasattr(gym.vector, "AutoresetMode") else {}
+    )
 
     def __init__(
         self,

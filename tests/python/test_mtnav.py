@@ -5,6 +5,7 @@ Rust reference rollout (JSON lines of ``cargo run --example rollout``), ``BENCH_
 output of ``mtnav sim bench --workload random --json``.
 """
 
+import importlib.util
 import json
 import os
 import sys
@@ -97,29 +98,78 @@ def check_demos() -> str:
 
 
 def check_sb3() -> str:
-    try:
-        from stable_baselines3 import SAC
-    except ImportError as e:
-        print(f"SB3 SAC: skipped (stable-baselines3 not installed: {e})")
+    """A short Stable-Baselines3 SAC run (the README's example at a small size): it learns
+    without error (every gradient step's losses finite, the entropy temperature tuned down from
+    its start of 1, the actor changed), saves, loads and predicts. Skipped only when
+    stable-baselines3 is not installed; any error once it is fails the test."""
+    if importlib.util.find_spec("stable_baselines3") is None:
+        print("SB3 SAC: skipped (stable-baselines3 not installed)")
         return "SB3 SAC skipped (not installed)"
-    steps = int(os.environ.get("MTNAV_SB3_STEPS", "2000"))
+    import stable_baselines3
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class TrainValues(BaseCallback):
+        """The logger's ``train/*`` values after each gradient step (SAC records them in
+        ``train()``; the logger clears them when it dumps, so they are read before the next
+        rollout)."""
+
+        def __init__(self):
+            super().__init__()
+            self.rows: dict[int, dict[str, float]] = {}
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_start(self) -> None:
+            v = self.logger.name_to_value
+            if "train/n_updates" in v:
+                self.rows[int(v["train/n_updates"])] = {k: float(x) for k, x in v.items() if k.startswith("train/")}
+
+    steps = int(os.environ.get("MTNAV_SB3_STEPS", "3000"))
+    learning_starts = 100
     env = gym.make("mtnav/KclMt-v0", tracking="dual", reward="dense")
-    model = SAC("MlpPolicy", env, learning_starts=200, batch_size=64, buffer_size=10_000,
+    model = SAC("MlpPolicy", env, learning_starts=learning_starts, batch_size=64, buffer_size=10_000,
                 policy_kwargs={"net_arch": [64, 64]}, seed=0, verbose=0)
     before = [p.detach().clone() for p in model.policy.actor.parameters()]
+    values = TrainValues()
     t0 = time.perf_counter()
-    model.learn(total_timesteps=steps)
+    model.learn(total_timesteps=steps, callback=values)
+    seconds = time.perf_counter() - t0
+    rate = steps / seconds
+
+    assert model.num_timesteps == steps, model.num_timesteps
+    # One gradient step per env step after learning_starts; the last one is recorded after
+    # the last rollout, so at least all but one were read.
+    assert len(values.rows) >= steps - learning_starts - 1, (len(values.rows), steps)
+    for n, row in values.rows.items():
+        for key in ("train/actor_loss", "train/critic_loss", "train/ent_coef"):
+            assert np.isfinite(row[key]), (n, key, row[key])
+    last = values.rows[max(values.rows)]
+    # "auto" entropy tuning starts at 1.0; the policy's entropy is above the target (-4) at
+    # first, so a working temperature gradient lowers it.
+    assert last["train/ent_coef"] < 0.95, last
     changed = any((a != b.detach()).any().item() for a, b in zip(before, model.policy.actor.parameters()))
     assert changed, "SAC did not update the actor"
+
+    obs, _ = env.reset(seed=1)
+    a, _ = model.predict(obs, deterministic=True)
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "sac_mtnav.zip")
         model.save(path)
         loaded = SAC.load(path, env=env)
-        obs, _ = env.reset(seed=1)
-        a, _ = loaded.predict(obs, deterministic=True)
-        assert env.action_space.contains(a.astype(np.float32))
-    print(f"SB3 SAC: {steps} steps learned in {time.perf_counter() - t0:.0f} s, saved and reloaded")
-    return f"SB3 SAC {steps} steps learned + saved"
+    b, _ = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a, b, err_msg="the loaded model predicts differently")
+    assert env.action_space.contains(b.astype(np.float32)), b
+    obs, reward, terminated, truncated, info = env.step(b)
+    assert np.isfinite(reward) and info["sim_error"] is None, info
+    env.close()
+    print(f"SB3 SAC: {steps} steps ({len(values.rows)} gradient steps) learned in {seconds:.0f} s = {rate:.1f} steps/s,"
+          f" critic loss {last['train/critic_loss']:.3g}, ent_coef {last['train/ent_coef']:.3f};"
+          f" saved, loaded, same prediction (stable-baselines3 {stable_baselines3.__version__},"
+          f" torch {torch.__version__}, gymnasium {gym.__version__})")
+    return f"SB3 SAC {steps} steps learned + saved + loaded at {rate:.1f} steps/s"
 
 
 def main() -> None:
