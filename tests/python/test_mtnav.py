@@ -129,6 +129,8 @@ def check_sb3() -> str:
 
     steps = int(os.environ.get("MTNAV_SB3_STEPS", "3000"))
     learning_starts = 100
+    if steps <= learning_starts + 1:
+        raise ValueError(f"MTNAV_SB3_STEPS={steps}: must exceed learning_starts + 1 = {learning_starts + 1}")
     env = gym.make("mtnav/KclMt-v0", tracking="dual", reward="dense")
     model = SAC("MlpPolicy", env, learning_starts=learning_starts, batch_size=64, buffer_size=10_000,
                 policy_kwargs={"net_arch": [64, 64]}, seed=0, verbose=0)
@@ -142,7 +144,7 @@ def check_sb3() -> str:
     assert model.num_timesteps == steps, model.num_timesteps
     # One gradient step per env step after learning_starts; the last one is recorded after
     # the last rollout, so at least all but one were read.
-    assert len(values.rows) >= steps - learning_starts - 1, (len(values.rows), steps)
+    assert values.rows and len(values.rows) >= steps - learning_starts - 1, (len(values.rows), steps)
     for n, row in values.rows.items():
         for key in ("train/actor_loss", "train/critic_loss", "train/ent_coef"):
             assert np.isfinite(row[key]), (n, key, row[key])
