@@ -13,7 +13,7 @@
 # (--system-site-packages). With PYTHON set, that interpreter is used as it is: its own torch,
 # if it has one. Without a torch the SAC check is skipped and the summary says why.
 set -uo pipefail
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../.." || exit 1
 log=target/python-tests.log
 mkdir -p target
 : >"$log"
