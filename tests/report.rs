@@ -326,3 +326,49 @@ fn regenerate_fixture() {
         }
     }
 }
+
+#[test]
+fn the_safety_table_gives_tip_and_wall_forces_per_configuration() {
+    // The fixture predates the force columns: its runs say "not recorded". One copied run gets
+    // the columns (as `mtnav train` now writes them) with known values per episode.
+    let runs = tmp_dir("forces-runs");
+    copy_dir(Path::new(FIXTURE), &runs);
+    let p = runs.join("shaped-dual-seed0/eval_targets.csv");
+    let text = std::fs::read_to_string(&p).unwrap();
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        if i == 0 {
+            out.push_str(&format!(
+                "{line},tip_force_mean_n,tip_force_max_n,wall_force_max_n\n"
+            ));
+        } else {
+            // Episode k: mean 0.01·k, max 0.1·k, wall 0.2·k (N).
+            let k: f64 = line.split(',').nth(1).unwrap().parse().unwrap();
+            out.push_str(&format!("{line},{},{},{}\n", 0.01 * k, 0.1 * k, 0.2 * k));
+        }
+    }
+    std::fs::write(&p, out).unwrap();
+    let run = load_run(&runs.join("shaped-dual-seed0")).unwrap();
+    let ks: Vec<f64> = (0..run.best_episodes.len()).map(|k| k as f64).collect();
+    let n = ks.len() as f64;
+    let last = ks.last().copied().unwrap();
+    let dir = tmp_dir("forces-out");
+    report::write(&options(&runs, &dir)).unwrap();
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(
+        md.contains("## Safety: wall forces at the best evaluation"),
+        "{md}"
+    );
+    let row = format!(
+        "| shaped, dual tracking | {} | {:.3} | {:.3} | {:.3} |",
+        ks.len(),
+        0.01 * ks.iter().sum::<f64>() / n,
+        0.1 * last,
+        0.2 * last
+    );
+    assert!(md.contains(&row), "no `{row}` in\n{md}");
+    assert!(
+        md.contains("| dense, single tracking | 4 | not recorded | | |"),
+        "{md}"
+    );
+}

@@ -59,7 +59,7 @@ class KclMtEnv(gym.Env):
 
     ``terminated`` = the guidewire tip reached the target (5 mm); ``truncated`` = 400 steps or
     a simulation failure (``info["sim_error"]``). The info carries the paper's metrics:
-    ``success``, ``path_ratio``, ``procedure_time_s``, ``max_contact_force_n`` and more.
+    ``success``, ``path_ratio``, ``procedure_time_s``, ``tip_force_n`` (N, this step), ``tip_force_mean_n``, ``max_contact_force_n`` and more.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 7.5}

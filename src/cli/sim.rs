@@ -102,6 +102,7 @@ pub fn bench_navigation(
     let before = env.sim().totals();
     let (mut steps, mut nodes, mut reached, mut errors) = (0usize, 0usize, 0usize, 0usize);
     let mut end_force = 0.0f64;
+    let (mut tip_max, mut tip_sum, mut wall_max) = (0.0f64, 0.0f64, 0.0f64);
     let mut missed = Vec::new();
     let bar = progress_bar(targets.len() as u64, json_out);
     let t0 = Instant::now();
@@ -111,6 +112,10 @@ pub fn bench_navigation(
                 steps += 1;
                 nodes += e.sim().nodes().len();
                 end_force = end_force.max(e.sim().max_normal_force());
+                let f = e.sim().contact_forces();
+                tip_max = tip_max.max(f.max_tip());
+                tip_sum += f.max_tip();
+                wall_max = wall_max.max(f.total);
             })?;
         reached += usize::from(ep.info.success);
         errors += usize::from(ep.info.sim_error.is_some());
@@ -137,7 +142,8 @@ pub fn bench_navigation(
                 "targets": targets.len(), "targets_reached": reached, "missed": missed,
                 "substeps": substeps, "converged_fraction": conv, "iterations_per_substep": its,
                 "split_substeps": splits, "max_wall_force_n": end_force, "nodes_mean": mean_nodes,
-                "sim_errors": errors,
+                "sim_errors": errors, "tip_force_mean_n": tip_sum / steps.max(1) as f64,
+                "tip_force_max_n": tip_max, "total_wall_force_max_n": wall_max,
             }))?
         )?;
     } else {
@@ -161,7 +167,11 @@ pub fn bench_navigation(
             100.0 * conv
         )?;
         outln!(
-            "  {mean_nodes:.0} nodes on average, largest end-of-step wall force {end_force:.3} N, {errors} sim_errors"
+            "  {mean_nodes:.0} nodes on average, largest end-of-step node force {end_force:.3} N, {errors} sim_errors"
+        )?;
+        outln!(
+            "  tip force mean {:.3} N, max {tip_max:.3} N; whole-wall force max {wall_max:.3} N",
+            tip_sum / steps.max(1) as f64
         )?;
     }
     Ok(())
@@ -243,12 +253,18 @@ pub fn run(
         };
         outln!("target {target} ({policy} policy): {outcome}")?;
         outln!(
-            "  steps {}, procedure time {:.1} s, path ratio {:.1} %, remaining path {:.1} mm of {:.1} mm, max wall force {:.3} N",
+            "  steps {}, procedure time {:.1} s, path ratio {:.1} %, remaining path {:.1} mm of {:.1} mm",
             info.steps,
             info.procedure_time_s,
             100.0 * info.path_ratio,
             info.path_length_mm,
             info.initial_path_length_mm,
+        )?;
+        outln!(
+            "  tip force mean {:.3} N, max {:.3} N; whole-wall force max {:.3} N; largest node force {:.3} N",
+            info.tip_force_mean_n,
+            info.tip_force_max_n,
+            info.wall_force_max_n,
             info.max_contact_force_n
         )?;
         outln!(

@@ -74,6 +74,11 @@ pub struct EnvConfig {
     /// Arc-length spacing of the tracking points along the device (mm; stEVE: 2 mm).
     #[serde(default = "default_spacing")]
     pub tracking_spacing_mm: f64,
+    /// Reward penalty per newton of tip force per step (the larger device tip force,
+    /// [`crate::sim::ContactForces`]): reward −= `force_penalty` × F_tip. 0 (default) = the
+    /// paper's rewards; > 0 trains for gentleness (the paper's future work).
+    #[serde(default)]
+    pub force_penalty: f64,
 }
 
 fn default_anatomy() -> PathBuf {
@@ -114,6 +119,7 @@ impl Default for EnvConfig {
             target_threshold_mm: default_threshold(),
             tracking_points: default_points(),
             tracking_spacing_mm: default_spacing(),
+            force_penalty: 0.0,
         }
     }
 }
@@ -179,6 +185,16 @@ impl EnvConfig {
                 format!(
                     "must be a non-negative number, found {}",
                     self.tracking_spacing_mm
+                ),
+            ));
+        }
+        if !(self.force_penalty.is_finite() && self.force_penalty >= 0.0) {
+            return Err(EnvError::field(
+                path,
+                "force_penalty",
+                format!(
+                    "must be a non-negative number (reward per N of tip force), found {}",
+                    self.force_penalty
                 ),
             ));
         }

@@ -23,8 +23,22 @@ pub struct Info {
     pub initial_path_length_mm: f64,
     /// `1 − remaining / initial` path length (1 when the initial length is 0).
     pub path_ratio: f64,
-    /// Largest wall normal force on any node over the episode (N).
+    /// Largest wall normal force on any node over the episode (N). A per-node penalty
+    /// force: it depends on the node spacing; the tip and wall forces below do not.
     pub max_contact_force_n: f64,
+    /// Tip force at the end of the last step: the larger of the two devices' (N, see
+    /// [`crate::sim::ContactForces`]).
+    #[serde(default)]
+    pub tip_force_n: f64,
+    /// Mean of `tip_force_n` over the episode's steps (N).
+    #[serde(default)]
+    pub tip_force_mean_n: f64,
+    /// Largest `tip_force_n` of the episode (N).
+    #[serde(default)]
+    pub tip_force_max_n: f64,
+    /// Largest total wall force (Σ over the devices' length) at the end of a step (N).
+    #[serde(default)]
+    pub wall_force_max_n: f64,
     /// Substeps of the episode whose solve still missed the force tolerance after the
     /// simulator's retries (kept, so counted here; 0 = every substep was in equilibrium).
     #[serde(default)]

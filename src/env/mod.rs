@@ -153,6 +153,10 @@ impl MtEnv {
             initial_path_length_mm: 0.0,
             path_ratio: 0.0,
             max_contact_force_n: 0.0,
+            tip_force_n: 0.0,
+            tip_force_mean_n: 0.0,
+            tip_force_max_n: 0.0,
+            wall_force_max_n: 0.0,
             unconverged_substeps: 0,
             guidewire_tip: [0.0; 3],
             catheter_tip: [0.0; 3],
@@ -224,6 +228,7 @@ impl MtEnv {
         let gw = self.sim.tip(DeviceId::Guidewire);
         let path = self.path_length_from(&gw);
         let reached = self.termination.check(&gw, &self.target_point);
+        let forces = self.sim.contact_forces();
         self.info = Info {
             target: target.clone(),
             seed,
@@ -234,6 +239,10 @@ impl MtEnv {
             initial_path_length_mm: path,
             path_ratio: 0.0,
             max_contact_force_n: self.sim.max_normal_force(),
+            tip_force_n: forces.max_tip(),
+            tip_force_mean_n: forces.max_tip(),
+            tip_force_max_n: forces.max_tip(),
+            wall_force_max_n: forces.total,
             unconverged_substeps: 0,
             guidewire_tip: gw.into(),
             catheter_tip: self.sim.tip(DeviceId::Catheter).into(),
@@ -281,6 +290,14 @@ impl MtEnv {
                 let force = stats.max_normal_force.max(self.sim.max_normal_force());
                 self.info.max_contact_force_n = self.info.max_contact_force_n.max(force);
                 self.info.unconverged_substeps += stats.substeps - stats.converged_substeps;
+                let forces = self.sim.contact_forces();
+                let tip = forces.max_tip();
+                let info = &mut self.info;
+                info.tip_force_n = tip;
+                // Running mean over the steps simulated (the reset state is step 0).
+                info.tip_force_mean_n += (tip - info.tip_force_mean_n) / (info.steps as f64 + 1.0);
+                info.tip_force_max_n = info.tip_force_max_n.max(tip);
+                info.wall_force_max_n = info.wall_force_max_n.max(forces.total);
                 self.info.guidewire_tip = gw.into();
                 self.info.catheter_tip = self.sim.tip(DeviceId::Catheter).into();
                 (
@@ -309,7 +326,7 @@ impl MtEnv {
             target_reached: reached,
             step: self.info.steps,
         };
-        let reward = self.reward.reward(&ctx);
+        let reward = self.reward.reward(&ctx) - self.cfg.force_penalty * self.info.tip_force_n;
         let terminated = reached;
         let truncated = self
             .truncation

@@ -19,8 +19,9 @@ use super::session::Outcome;
 /// The smallest terminal the app draws in (columns, rows).
 pub const MIN_SIZE: (u16, u16) = (80, 24);
 
-/// Wall force shown as a full indicator (N).
-const FORCE_FULL_SCALE_N: f64 = 1.0;
+/// Tip force shown as a full indicator (N): the vessel-rupture figure of the paper's 2026
+/// follow-up (TD-MPC2 vs SAC), 1.5 N.
+const FORCE_FULL_SCALE_N: f64 = 1.5;
 
 /// Draws the whole app.
 pub fn ui(frame: &mut Frame, app: &App) {
@@ -209,16 +210,17 @@ fn draw_panel(frame: &mut Frame, app: &App, area: Rect) {
         ),
         rows[0],
     );
-    let force = sim.max_normal_force();
+    let forces = sim.contact_forces();
+    let force = forces.max_tip();
     let gauge = Gauge::default()
-        .block(Block::default().borders(Borders::ALL).title(" wall force "))
+        .block(Block::default().borders(Borders::ALL).title(" tip force "))
         .gauge_style(Style::default().fg(if force > 0.5 {
             Color::Red
         } else {
             Color::Green
         }))
         .ratio((force / FORCE_FULL_SCALE_N).clamp(0.0, 1.0))
-        .label(format!("{force:.3} N"));
+        .label(format!("{force:.3} N  (whole wall {:.3} N)", forces.total));
     frame.render_widget(gauge, rows[1]);
     let mut keys: Vec<Line> = KEY_MAP
         .iter()

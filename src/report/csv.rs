@@ -90,6 +90,11 @@ impl Csv {
         self.rows.is_empty()
     }
 
+    /// Whether the header names `col` (for columns added later than the file's writer).
+    pub fn has(&self, col: &str) -> bool {
+        self.index(col).is_some()
+    }
+
     fn index(&self, col: &str) -> Option<usize> {
         self.columns.iter().position(|c| c == col)
     }

@@ -358,6 +358,21 @@ fn markdown(
         s.push('\n');
     }
 
+    // Safety: wall forces of every configuration that ran.
+    let mut keys: Vec<(RewardKind, Tracking)> =
+        runs.iter().map(|r| (r.reward, r.tracking)).collect();
+    keys.sort_by_key(|k| (k.0.to_string(), k.1.to_string()));
+    keys.dedup();
+    let g: Vec<Group> = keys.iter().map(|&k| Group::of(k, runs)).collect();
+    s.push_str("## Safety: wall forces at the best evaluation\n\n");
+    s.push_str(&tables::markdown_forces(&g));
+    s.push_str(
+        "\nTip force: the wall load within the distal `tip_force_length_mm` (10 mm) of a device's tip, \
+         the larger of the two devices, at the end of each step (a sum over nodes, so independent of the node \
+         spacing); whole-wall force: the load along both devices. For scale: 0.15 N mean tip force and a 1.5 N \
+         vessel-rupture figure are reported by the paper's 2026 follow-up (TD-MPC2 vs SAC).\n\n",
+    );
+
     let re: Vec<&Run> = runs.iter().filter(|r| r.reeval.is_some()).collect();
     if !re.is_empty() {
         s.push_str("## Best policies re-evaluated (`mtnav pipeline`)\n\n");

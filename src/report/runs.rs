@@ -40,6 +40,17 @@ pub struct Episode {
     pub procedure_time_s: f64,
     /// 1 − remaining / initial path length (%).
     pub path_ratio_pct: f64,
+    /// Mean and largest tip force, largest whole-wall force (N); `None` in files written
+    /// before these columns existed.
+    pub forces: Option<EpisodeForces>,
+}
+
+/// An episode's wall forces (`eval_targets.csv`, see `crate::env::Info`), N.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeForces {
+    pub tip_mean_n: f64,
+    pub tip_max_n: f64,
+    pub wall_max_n: f64,
 }
 
 /// A run with at least one evaluation.
@@ -255,15 +266,26 @@ pub fn read_episodes(path: &Path, step: u64) -> Result<Vec<Episode>, ReportError
         ],
     )?;
     let mut out = Vec::new();
+    let with_forces = csv.has("tip_force_mean_n");
     for r in csv.rows() {
         if r.get::<u64>("step")? != step {
             continue;
         }
+        let forces = if with_forces {
+            Some(EpisodeForces {
+                tip_mean_n: r.f64("tip_force_mean_n")?,
+                tip_max_n: r.f64("tip_force_max_n")?,
+                wall_max_n: r.f64("wall_force_max_n")?,
+            })
+        } else {
+            None
+        };
         out.push(Episode {
             target: r.str("target")?.to_string(),
             success: r.flag("success")?,
             procedure_time_s: r.f64("procedure_time_s")?,
             path_ratio_pct: r.f64("path_ratio_pct")?,
+            forces,
         });
     }
     Ok(out)

@@ -240,6 +240,42 @@ pub fn markdown_table(groups: &[Group], table2: bool) -> String {
     s
 }
 
+/// Wall forces at the best evaluations of each configuration: the mean of the episodes'
+/// mean tip force, the largest tip force and the largest whole-wall force (N), over the
+/// episodes that recorded them (runs older than these columns are counted apart).
+pub fn markdown_forces(groups: &[Group]) -> String {
+    let mut s = String::from(
+        "| Configuration | Episodes | Mean tip force (N) | Max tip force (N) | Max whole-wall force (N) |\n\
+         |---|---|---|---|---|\n",
+    );
+    for g in groups.iter().filter(|g| !g.runs.is_empty()) {
+        let eps: Vec<&Episode> = g.runs.iter().flat_map(|r| &r.best_episodes).collect();
+        let f: Vec<_> = eps.iter().filter_map(|e| e.forces).collect();
+        let name = format!("{}, {} tracking", g.key.0, g.key.1);
+        if f.is_empty() {
+            s.push_str(&format!("| {name} | {} | not recorded | | |\n", eps.len()));
+            continue;
+        }
+        let max = |v: &dyn Fn(&crate::report::runs::EpisodeForces) -> f64| {
+            f.iter().map(v).fold(0.0, f64::max)
+        };
+        let missing = eps.len() - f.len();
+        s.push_str(&format!(
+            "| {name} | {}{} | {:.3} | {:.3} | {:.3} |\n",
+            f.len(),
+            if missing > 0 {
+                format!(" (+{missing} not recorded)")
+            } else {
+                String::new()
+            },
+            f.iter().map(|x| x.tip_mean_n).sum::<f64>() / f.len() as f64,
+            max(&|x| x.tip_max_n),
+            max(&|x| x.wall_max_n)
+        ));
+    }
+    s
+}
+
 fn fmt_test(t: &Paired) -> String {
     match t.test {
         None if t.pairs < 2 => format!("no test ({} paired target(s))", t.pairs),

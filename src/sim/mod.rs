@@ -73,6 +73,31 @@ pub struct SimConfig {
     /// How far the guidewire tip starts ahead of the catheter tip (mm).
     #[serde(default = "default_wire_lead")]
     pub initial_wire_lead_mm: f64,
+    /// Node spacing within 25 mm of either device tip (mm); along the body it grows to 4×
+    /// this over the next 75 mm. Halving it halves every spacing (a discretisation study).
+    #[serde(default = "default_node_spacing")]
+    pub node_spacing_mm: f64,
+    /// The tip force is the wall force summed over this distal length of each device (mm),
+    /// see [`ContactForces`].
+    #[serde(default = "default_tip_force_length")]
+    pub tip_force_length_mm: f64,
+    /// A control step that ends with a tip force above this (N) is a simulation error
+    /// ([`SimError::ForceLimit`]); navigation forces are ~0.01–0.3 N, vessel rupture
+    /// ~1.5 N (Robertshaw et al. 2026, TD-MPC2 vs SAC follow-up).
+    #[serde(default = "default_tip_force_limit")]
+    pub tip_force_limit_n: f64,
+}
+
+fn default_node_spacing() -> f64 {
+    1.0
+}
+
+fn default_tip_force_length() -> f64 {
+    10.0
+}
+
+fn default_tip_force_limit() -> f64 {
+    5.0
 }
 
 fn default_force_tolerance() -> f64 {
@@ -104,6 +129,9 @@ impl Default for SimConfig {
             max_substep_splits: default_splits(),
             initial_insertion_mm: 10.0,
             initial_wire_lead_mm: default_wire_lead(),
+            node_spacing_mm: default_node_spacing(),
+            tip_force_length_mm: default_tip_force_length(),
+            tip_force_limit_n: default_tip_force_limit(),
         }
     }
 }
@@ -127,6 +155,9 @@ impl SimConfig {
             ("contact_smoothing_mm", cfg.contact_smoothing_mm, false),
             ("wall_blend_mm", cfg.wall_blend_mm, false),
             ("initial_insertion_mm", cfg.initial_insertion_mm, false),
+            ("node_spacing_mm", cfg.node_spacing_mm, true),
+            ("tip_force_length_mm", cfg.tip_force_length_mm, true),
+            ("tip_force_limit_n", cfg.tip_force_limit_n, true),
         ];
         for (field, v, strict) in reals {
             let ok = v.is_finite() && if strict { v > 0.0 } else { v >= 0.0 };
@@ -186,6 +217,34 @@ pub enum SimError {
         #[source]
         source: SolveError,
     },
+    #[error(
+        "{device:?} tip force {force_n:.2} N exceeds the limit of {limit_n} N (`tip_force_limit_n`)"
+    )]
+    ForceLimit {
+        device: DeviceId,
+        force_n: f64,
+        limit_n: f64,
+    },
+}
+
+/// Wall contact forces at the end of a control step (N). Sums over nodes, so they do not
+/// depend on the node spacing (a single node's penalty force does: it carries the wall
+/// load of its Voronoi length).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ContactForces {
+    /// Per device (guidewire, catheter): Σ |F| over the nodes within `tip_force_length_mm`
+    /// of its tip where it is the outer device (the guidewire's tip inside the catheter
+    /// touches no wall) — the load the tip puts on the wall, wherever it touches.
+    pub tip: [f64; 2],
+    /// Σ |F| over all nodes: the total load on the vessel wall.
+    pub total: f64,
+}
+
+impl ContactForces {
+    /// The larger of the two devices' tip forces (N).
+    pub fn max_tip(&self) -> f64 {
+        self.tip[0].max(self.tip[1])
+    }
 }
 
 /// What one control step did.
@@ -223,6 +282,7 @@ pub struct Simulator {
     ws: Workspace,
     params: SolverParams,
     normal_force: Vec<f64>,
+    forces: ContactForces,
     time: f64,
     /// Solver work summed over all steps since construction (for benchmarks).
     totals: StepStats,
@@ -267,6 +327,7 @@ impl Simulator {
             ws: Workspace::default(),
             params,
             normal_force: Vec::new(),
+            forces: ContactForces::default(),
             time: 0.0,
             totals: StepStats::default(),
         };
@@ -310,6 +371,7 @@ impl Simulator {
             &mut self.ws,
         );
         self.normal_force = self.ws.normal_force.clone();
+        self.forces = self.measure_forces(&self.normal_force);
     }
 
     /// Advances one control step (1 / control_hz seconds).
@@ -341,7 +403,20 @@ impl Simulator {
                 return Err(e);
             }
         }
+        let forces = self.measure_forces(&self.ws.normal_force);
+        for d in DeviceId::BOTH {
+            let f = forces.tip[d.index()];
+            if f > self.cfg.tip_force_limit_n {
+                self.restore(&saved);
+                return Err(SimError::ForceLimit {
+                    device: d,
+                    force_n: f,
+                    limit_n: self.cfg.tip_force_limit_n,
+                });
+            }
+        }
         self.normal_force.clone_from(&self.ws.normal_force);
+        self.forces = forces;
         self.time += 1.0 / self.cfg.control_hz;
         self.totals.substeps += stats.substeps;
         self.totals.iterations += stats.iterations;
@@ -497,9 +572,10 @@ impl Simulator {
     /// Node arc coordinates for the current inserted lengths (ascending, ghost first).
     fn sample(&self) -> Vec<f64> {
         let tip = self.inserted[0].max(self.inserted[1]);
+        let h0 = self.cfg.node_spacing_mm;
         let spacing = |s: f64| {
             let f = |d: f64| {
-                if d < 25.0 {
+                h0 * if d < 25.0 {
                     1.0
                 } else {
                     (1.0 + 3.0 * (d - 25.0) / 75.0).min(4.0)
@@ -677,6 +753,30 @@ impl Simulator {
     }
 
     /// Largest wall normal force on any node after the last step (N).
+    /// Wall forces at the end of the last step (or reset).
+    pub fn contact_forces(&self) -> ContactForces {
+        self.forces
+    }
+
+    /// Wall forces from the per-node normal forces `normal_force` (N) of the current nodes,
+    /// summed as [`ContactForces`] describes.
+    fn measure_forces(&self, normal_force: &[f64]) -> ContactForces {
+        let mut out = ContactForces::default();
+        let l = self.cfg.tip_force_length_mm;
+        for (&f, &s) in normal_force.iter().zip(&self.s) {
+            if f <= 0.0 {
+                continue;
+            }
+            out.total += f;
+            // The outer device at s: the catheter where it is present.
+            let outer = if s <= self.inserted[1] + 1e-9 { 1 } else { 0 };
+            if s >= self.inserted[outer] - l {
+                out.tip[outer] += f;
+            }
+        }
+        out
+    }
+
     pub fn max_normal_force(&self) -> f64 {
         self.normal_force.iter().copied().fold(0.0, f64::max)
     }

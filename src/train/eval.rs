@@ -32,6 +32,11 @@ pub struct EvalEpisode {
     pub sim_error: bool,
     /// Substeps not brought to equilibrium ([`crate::env::Info::unconverged_substeps`]).
     pub unconverged_substeps: usize,
+    /// Mean and largest tip force, largest total wall force of the episode (N,
+    /// [`crate::env::Info`]).
+    pub tip_force_mean_n: f64,
+    pub tip_force_max_n: f64,
+    pub wall_force_max_n: f64,
     /// Guidewire and catheter tip after reset and after every step (mm, simulation frame).
     #[serde(skip)]
     pub trajectory: Vec<[[f64; 3]; 2]>,
@@ -220,6 +225,9 @@ fn run_eval_episode<A: Act + ?Sized>(
         max_contact_force_n: info.max_contact_force_n,
         sim_error: info.sim_error.is_some() || !env.is_done(),
         unconverged_substeps: info.unconverged_substeps,
+        tip_force_mean_n: info.tip_force_mean_n,
+        tip_force_max_n: info.tip_force_max_n,
+        wall_force_max_n: info.wall_force_max_n,
         trajectory,
     })
 }

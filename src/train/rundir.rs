@@ -40,14 +40,14 @@ pub const CONFIG_TOML: &str = "config.toml";
 
 pub const TRAIN_HEADER: &str = "step,episode,worker,target,return,length,success,path_ratio_pct,updates,q1_loss,q2_loss,policy_loss,alpha_loss,alpha,entropy,q_mean,bc_loss,steps_per_s,wall_s";
 pub const EVAL_HEADER: &str = "eval,step,wall_s,updates,episodes,success_rate_pct,procedure_time_s,path_ratio_pct,mean_return,eval_wall_s,best";
-pub const EVAL_TARGETS_HEADER: &str = "step,episode,target,success,steps,procedure_time_s,path_ratio_pct,return,max_contact_force_n,sim_error,unconverged_substeps";
+pub const EVAL_TARGETS_HEADER: &str = "step,episode,target,success,steps,procedure_time_s,path_ratio_pct,return,max_contact_force_n,sim_error,unconverged_substeps,tip_force_mean_n,tip_force_max_n,wall_force_max_n";
 pub const TRAJECTORY_HEADER: &str =
     "episode,target,success,t_s,gw_x,gw_y,gw_z,cath_x,cath_y,cath_z,gw_xp,gw_zp,cath_xp,cath_zp";
 
 /// One `eval_targets.csv` row (no newline) for an evaluation episode at exploration `step`.
 pub fn eval_target_row(step: u64, e: &super::eval::EvalEpisode) -> String {
     format!(
-        "{step},{},{},{},{},{:.3},{:.2},{:.4},{:.4},{},{}",
+        "{step},{},{},{},{},{:.3},{:.2},{:.4},{:.4},{},{},{:.4},{:.4},{:.4}",
         e.index,
         e.target,
         u8::from(e.success),
@@ -57,7 +57,10 @@ pub fn eval_target_row(step: u64, e: &super::eval::EvalEpisode) -> String {
         e.ret,
         e.max_contact_force_n,
         u8::from(e.sim_error),
-        e.unconverged_substeps
+        e.unconverged_substeps,
+        e.tip_force_mean_n,
+        e.tip_force_max_n,
+        e.wall_force_max_n
     )
 }
 
