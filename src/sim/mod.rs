@@ -86,6 +86,14 @@ pub struct SimConfig {
     /// ~1.5 N (Robertshaw et al. 2026, TD-MPC2 vs SAC follow-up).
     #[serde(default = "default_tip_force_limit")]
     pub tip_force_limit_n: f64,
+    /// Contact between segments of the devices that are apart along them (a wire folding
+    /// back, a loop), with their outer radii and the wall's penalty law.
+    #[serde(default = "default_true")]
+    pub self_contact: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 fn default_node_spacing() -> f64 {
@@ -132,6 +140,7 @@ impl Default for SimConfig {
             node_spacing_mm: default_node_spacing(),
             tip_force_length_mm: default_tip_force_length(),
             tip_force_limit_n: default_tip_force_limit(),
+            self_contact: true,
         }
     }
 }
@@ -362,6 +371,7 @@ impl Simulator {
             slip_epsilon: 0.01,
             smoothing: self.cfg.contact_smoothing_mm,
             blend: self.cfg.wall_blend_mm,
+            self_contact: self.cfg.self_contact,
         };
         let _ = self.rod.solve(
             &Loads::default(),
@@ -539,6 +549,7 @@ impl Simulator {
             slip_epsilon: 0.01,
             smoothing: self.cfg.contact_smoothing_mm,
             blend: self.cfg.wall_blend_mm,
+            self_contact: self.cfg.self_contact,
         };
         let report = self
             .rod

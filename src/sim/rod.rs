@@ -81,6 +81,37 @@ pub struct Contact<'a> {
     pub smoothing: f64,
     /// Blend width k (mm) of the wall between neighbouring cones ([`Lumen::query_blended`]).
     pub blend: f64,
+    /// Self-contact between segments of the rod that are apart along it (same penalty and
+    /// onset as the wall, see [`SelfPair`]).
+    pub self_contact: bool,
+}
+
+/// A node and a rod segment far from it along the rod that may touch (mm apart less than
+/// their radii plus [`SELF_MARGIN_MM`] when listed). The penalty acts on the overlap
+/// p = rᵢ + r_seg − d, d the distance from node i to segment (k, k+1), with the wall's force
+/// law ([`Contact::force`]); its Hessian keeps the node's and the segment's own 3×3 blocks
+/// (the coupling between them lies outside the band and is left to the iterations).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SelfPair {
+    pub node: usize,
+    pub segment: usize,
+}
+
+/// Candidate self-contact pairs are those within this of touching (mm); the list is rebuilt
+/// when a node has moved half of it.
+pub const SELF_MARGIN_MM: f64 = 2.0;
+
+/// Closest point of segment a–b to x: (parameter t ∈ [0, 1], vector from the point to x).
+#[inline]
+fn point_segment(x: &Vec3, a: &Vec3, b: &Vec3) -> (f64, Vec3) {
+    let ab = b - a;
+    let q = ab.norm_squared();
+    let t = if q > 0.0 {
+        ((x - a).dot(&ab) / q).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (t, x - (a + ab * t))
 }
 
 impl Contact<'_> {
@@ -195,6 +226,13 @@ pub struct Workspace {
     shift: Vec<f64>,
     /// Queries of the last accepted trial (valid for the current iterate when `tq_valid`).
     tq: TrialQueries,
+    /// Self-contact candidates and the node positions they were listed at.
+    pairs: Vec<SelfPair>,
+    pairs_at: Vec<Vec3>,
+    /// The pressed pairs' rank-one Hessian terms k·J Jᵀ at the current iterate, as √k·J
+    /// over (dof offset, 3-vector) entries; they couple nodes far apart along the rod, off
+    /// the band, and enter the Newton step through the Woodbury identity.
+    self_rows: Vec<[(Option<usize>, Vec3); 3]>,
     /// Normal contact force per node at the solution (N).
     pub normal_force: Vec<f64>,
 }
@@ -215,6 +253,9 @@ impl Default for Workspace {
             diag: Vec::new(),
             shift: Vec::new(),
             tq: TrialQueries::default(),
+            pairs: Vec::new(),
+            pairs_at: Vec::new(),
+            self_rows: Vec::new(),
             normal_force: Vec::new(),
         }
     }
@@ -274,6 +315,50 @@ fn slip_f1(y: f64, eps: f64) -> (f64, f64) {
             2.0 / eps - y / (eps * eps),
             2.0 / eps - 2.0 * y / (eps * eps),
         )
+    }
+}
+
+/// `ws.step` ← (A + U Uᵀ)⁻¹ `ws.step`, with A the factored band matrix in `ws.factor` and
+/// U the self-contact columns `ws.self_rows` (Woodbury: A⁻¹b − A⁻¹U (I + UᵀA⁻¹U)⁻¹ UᵀA⁻¹b;
+/// one band solve per pressed pair plus a small dense solve).
+fn newton_step(ws: &mut Workspace) {
+    ws.factor.solve_in_place(&mut ws.step);
+    let m = ws.self_rows.len();
+    if m == 0 {
+        return;
+    }
+    let dof = ws.step.len();
+    let dot = |row: &[(Option<usize>, Vec3); 3], v: &[f64]| -> f64 {
+        row.iter()
+            .filter_map(|(o, u)| o.map(|o| u.x * v[o] + u.y * v[o + 1] + u.z * v[o + 2]))
+            .sum()
+    };
+    // W = A⁻¹U, column by column.
+    let mut w = vec![0.0; dof * m];
+    for (c, row) in ws.self_rows.iter().enumerate() {
+        let col = &mut w[c * dof..(c + 1) * dof];
+        for (o, u) in row {
+            if let Some(o) = *o {
+                col[o] += u.x;
+                col[o + 1] += u.y;
+                col[o + 2] += u.z;
+            }
+        }
+        ws.factor.solve_in_place(col);
+    }
+    let s = nalgebra::DMatrix::from_fn(m, m, |r, c| {
+        dot(&ws.self_rows[r], &w[c * dof..(c + 1) * dof]) + if r == c { 1.0 } else { 0.0 }
+    });
+    let rhs = nalgebra::DVector::from_fn(m, |r, _| dot(&ws.self_rows[r], &ws.step));
+    let Some(ch) = s.cholesky() else {
+        return;
+    };
+    let y = ch.solve(&rhs);
+    for (c, yc) in y.iter().enumerate() {
+        let col = &w[c * dof..(c + 1) * dof];
+        for (v, wc) in ws.step.iter_mut().zip(col) {
+            *v -= wc * yc;
+        }
     }
 }
 
@@ -338,6 +423,12 @@ impl Rod {
                 }
             }
         }
+        if let Some(c) = contact {
+            for p in &ws.pairs {
+                let (pen, _, _) = self.self_overlap(x, p);
+                e += c.energy(pen);
+            }
+        }
         for (i, f) in &loads.forces {
             e -= f.dot(&x[*i]);
         }
@@ -369,6 +460,82 @@ impl Rod {
             }
         }
         e
+    }
+
+    /// Overlap (mm) of a self-contact pair at positions `x`, the segment parameter t of the
+    /// closest point and the unit direction from it to the node.
+    #[inline]
+    fn self_overlap(&self, x: &[Vec3], p: &SelfPair) -> (f64, f64, Vec3) {
+        let (k, i) = (p.segment, p.node);
+        let (t, v) = point_segment(&x[i], &x[k], &x[k + 1]);
+        let d = v.norm();
+        let r = self.radius[i] + self.radius[k].max(self.radius[k + 1]);
+        let n = if d > 1e-12 { v / d } else { Vec3::zeros() };
+        (r - d, t, n)
+    }
+
+    /// Lists the self-contact candidates at the current positions into `ws.pairs`: node i
+    /// and segment (k, k+1) within their radii plus [`SELF_MARGIN_MM`], more than a
+    /// quarter turn around their contact radius apart along the rod, and closer in space
+    /// than 0.7 × their distance along it (the rod between them turns by more than ~160°:
+    /// a straight or gently bent rod lists none).
+    fn list_pairs(&self, ws: &mut Workspace, smoothing: f64) {
+        ws.pairs.clear();
+        ws.pairs_at.clear();
+        ws.pairs_at.extend_from_slice(&self.x);
+        let n = self.x.len();
+        if n < 4 {
+            return;
+        }
+        let mut arc = Vec::with_capacity(n);
+        arc.push(0.0);
+        for h in &self.rest_len {
+            arc.push(arc.last().copied().unwrap_or(0.0) + h);
+        }
+        let r_max = self.radius.iter().copied().fold(0.0, f64::max);
+        let reach_max = 2.0 * r_max + SELF_MARGIN_MM + smoothing;
+        // Broad phase: blocks of consecutive nodes in bounding spheres; block b holds nodes
+        // b·B .. (b+1)·B and the segments starting there (so its sphere includes the node
+        // after it).
+        const B: usize = 8;
+        let blocks: Vec<(usize, usize, Vec3, f64)> = (0..n.div_ceil(B))
+            .map(|b| {
+                let (lo, hi) = (b * B, ((b + 1) * B).min(n));
+                let pts = &self.x[lo..(hi + 1).min(n)];
+                let c = pts.iter().sum::<Vec3>() / pts.len() as f64;
+                let r = pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
+                (lo, hi, c, r)
+            })
+            .collect();
+        for &(ilo, ihi, ic, ir) in &blocks {
+            for &(klo, khi, kc, kr) in &blocks {
+                if (ic - kc).norm() > ir + kr + reach_max {
+                    continue;
+                }
+                for i in ilo.max(self.fixed)..ihi {
+                    let xi = self.x[i];
+                    for k in klo..khi.min(n - 1) {
+                        let reach = self.radius[i] + self.radius[k].max(self.radius[k + 1]);
+                        let along = if arc[i] < arc[k] {
+                            arc[k] - arc[i]
+                        } else {
+                            (arc[i] - arc[k + 1]).max(0.0)
+                        };
+                        if along < std::f64::consts::FRAC_PI_2 * reach {
+                            continue;
+                        }
+                        let (_, v) = point_segment(&xi, &self.x[k], &self.x[k + 1]);
+                        let d = v.norm();
+                        if d < reach + SELF_MARGIN_MM + smoothing && d < 0.7 * along {
+                            ws.pairs.push(SelfPair {
+                                node: i,
+                                segment: k,
+                            });
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Finds the static equilibrium from the current positions (warm start).
@@ -405,6 +572,10 @@ impl Rod {
                 converged: true,
             });
         }
+        ws.pairs.clear();
+        if let Some(c) = contact.filter(|c| c.self_contact) {
+            self.list_pairs(ws, c.smoothing);
+        }
         let dof = 3 * nf;
         let mut lambda = 1e-4;
         let mut residual = f64::INFINITY;
@@ -413,6 +584,19 @@ impl Rod {
         let mut base_prev: Option<f64> = None;
         let mut tq_valid = false;
         for it in 0..params.max_iterations {
+            if let Some(c) = contact.filter(|c| c.self_contact) {
+                let moved = self
+                    .x
+                    .iter()
+                    .zip(&ws.pairs_at)
+                    .map(|(a, b)| (a - b).norm_squared())
+                    .fold(0.0, f64::max);
+                if moved > (0.5 * SELF_MARGIN_MM).powi(2) {
+                    self.list_pairs(ws, c.smoothing);
+                    // The energy of the current iterate changes with the list.
+                    base_prev = None;
+                }
+            }
             // Lagged friction weights and contact forces at the current iterate.
             if let Some(c) = contact {
                 for j in self.fixed..n {
@@ -484,7 +668,7 @@ impl Rod {
                 }
                 ws.step.clear();
                 ws.step.extend(ws.g.iter().map(|v| -v));
-                ws.factor.solve_in_place(&mut ws.step);
+                newton_step(ws);
                 // Limit the largest node displacement.
                 let biggest = (0..nf)
                     .map(|k| {
@@ -571,6 +755,7 @@ impl Rod {
         let f = self.fixed;
         let nf = n - f;
         ws.h.reset(3 * nf);
+        ws.self_rows.clear();
         ws.g.clear();
         ws.g.resize(3 * nf, 0.0);
         let x = &self.x;
@@ -676,6 +861,32 @@ impl Rod {
                 }
             }
         }
+        if let Some(c) = contact {
+            for p in &ws.pairs {
+                let (pen, t, nrm) = self.self_overlap(x, p);
+                if pen <= -c.smoothing {
+                    continue;
+                }
+                // E(p), p = r − |x_i − x_seg(t)|: ∂p/∂x_i = −n, ∂p/∂x_k = (1−t) n,
+                // ∂p/∂x_{k+1} = t n.
+                let f = c.force(pen);
+                let kn = if pen > 0.0 {
+                    c.stiffness
+                } else {
+                    c.stiffness_at(pen)
+                };
+                let (i, k) = (p.node, p.segment);
+                add_g(g, i, &(nrm * -f));
+                add_g(g, k, &(nrm * (f * (1.0 - t))));
+                add_g(g, k + 1, &(nrm * (f * t)));
+                let sk = kn.sqrt();
+                ws.self_rows.push([
+                    (off(i), nrm * -sk),
+                    (off(k), nrm * ((1.0 - t) * sk)),
+                    (off(k + 1), nrm * (t * sk)),
+                ]);
+            }
+        }
         for (i, fo) in &loads.forces {
             add_g(g, *i, &-fo);
         }
@@ -709,6 +920,7 @@ mod tests {
                 slip_epsilon: 0.01,
                 smoothing: d,
                 blend: 0.0,
+                self_contact: false,
             };
             let h = 1e-6;
             for p in [-0.2, -0.04, -0.01, 0.0, 0.02, 0.049, 0.3] {
