@@ -118,16 +118,36 @@ enum Command {
         /// Continue the run in --run-dir from its last checkpoint.
         #[arg(long)]
         resume: bool,
+        /// Training anatomies, one drawn per episode (overrides `[anatomies] train`),
+        /// comma-separated: `env`, an anatomy TOML, or TYPES:SEEDS of generated ones (TYPES =
+        /// I, II, III, bovine joined by +, or all; SEEDS = S or A-B), e.g. `env,I+II+III:0-6`.
+        /// Generated ones are written to RUN/anatomies/. The IRL networks (irl, shaped) were
+        /// fitted on kcl-mt demonstrations and are used as-is on other anatomies.
+        #[arg(long, value_name = "SPEC")]
+        anatomies: Option<String>,
+        /// Held-out anatomies for the periodic evaluation (overrides `[anatomies] heldout`;
+        /// same SPEC; default: the training anatomies' held-out targets). An anatomy in both
+        /// sets is an error.
+        #[arg(long, value_name = "SPEC")]
+        heldout: Option<String>,
     },
     /// Re-evaluate a saved policy on the held-out targets (deterministic) and print the
-    /// paper's metrics: success rate, procedure time, path ratio, per-target outcomes.
+    /// paper's metrics: success rate, procedure time, path ratio, per-target outcomes; with
+    /// --anatomies, over a set of anatomies, per anatomy and per arch type.
     Eval {
         /// Policy weights (e.g. runs/NAME/best.safetensors).
         #[arg(long)]
         policy: PathBuf,
-        /// Episodes, cycling the 20 held-out targets (paper: 100).
-        #[arg(long, default_value_t = 100)]
-        episodes: usize,
+        /// Episodes, cycling the 20 held-out targets (paper: 100; default 100, with
+        /// --anatomies every held-out target of every anatomy once).
+        #[arg(long)]
+        episodes: Option<usize>,
+        /// Evaluate on these anatomies instead of the env config's, comma-separated: `env`
+        /// (the env config's anatomy), an anatomy TOML, or TYPES:SEEDS of generated ones
+        /// (TYPES = I, II, III, bovine joined by +, or all; SEEDS = S or A-B), e.g.
+        /// `bovine:100-104,I+II+III:100-101`. Generated anatomies go to a temporary directory.
+        #[arg(long, value_name = "SPEC")]
+        anatomies: Option<String>,
         /// Environment config (TOML); tracking follows from the policy.
         #[arg(long, default_value = DEFAULT_ENV)]
         env: PathBuf,
@@ -519,7 +539,11 @@ fn main() -> ExitCode {
             run_dir,
             paper_sac,
             resume,
+            anatomies,
+            heldout,
         } => cli::train::train(&cli::train::TrainArgs {
+            anatomies: anatomies.as_deref(),
+            heldout: heldout.as_deref(),
             config: &config,
             reward,
             tracking,
@@ -537,9 +561,11 @@ fn main() -> ExitCode {
             threads,
             plot,
             json,
+            anatomies,
         } => cli::train::eval(&cli::train::EvalArgs {
             policy: &policy,
             episodes,
+            anatomies: anatomies.as_deref(),
             env: &env,
             threads,
             plot: plot.as_deref(),

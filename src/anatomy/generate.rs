@@ -84,7 +84,7 @@ use super::slicer::markups_curve_json;
 use super::{Anatomy, AnatomyError, Vec3};
 
 /// Clinical aortic arch type.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
 pub enum ArchType {
     I,
     II,

@@ -480,6 +480,8 @@ pub fn task(dir: &Path, index: usize) -> anyhow::Result<()> {
         run_dir: Some(&run_dir),
         paper_sac: false,
         resume: !fresh,
+        anatomies: None,
+        heldout: None,
     })
 }
 

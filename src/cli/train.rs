@@ -9,8 +9,11 @@ use super::out;
 use mtnav::env::{EnvConfig, MtEnv, ObsLayout, Tracking};
 use mtnav::plot::{self, Line, Markers, Scene, Shape, colours};
 use mtnav::rl::PolicyModel;
+use mtnav::train::anatomies;
 use mtnav::train::config::MAX_WORKERS;
-use mtnav::train::{Event, RewardKind, TrainConfig, evaluate_heldout, train_run};
+use mtnav::train::{
+    AnatomiesConfig, Event, RewardKind, TrainConfig, evaluate_heldout, evaluate_set, train_run,
+};
 
 /// Arguments of `mtnav train`.
 pub struct TrainArgs<'a> {
@@ -23,6 +26,8 @@ pub struct TrainArgs<'a> {
     pub run_dir: Option<&'a Path>,
     pub paper_sac: bool,
     pub resume: bool,
+    pub anatomies: Option<&'a str>,
+    pub heldout: Option<&'a str>,
 }
 
 pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
@@ -42,6 +47,8 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             ("--tracking", a.tracking.is_some()),
             ("--seed", a.seed.is_some()),
             ("--paper-sac", a.paper_sac),
+            ("--anatomies", a.anatomies.is_some()),
+            ("--heldout", a.heldout.is_some()),
         ] {
             if set {
                 errln!("note: {flag} is ignored with --resume (the run's config.toml decides)")?;
@@ -81,6 +88,22 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
         if a.paper_sac {
             cfg.expert.episodes = 0;
             cfg.sac.bc_weight = 0.0;
+        }
+        if a.anatomies.is_some() || a.heldout.is_some() {
+            let set = cfg.anatomies.get_or_insert_with(|| AnatomiesConfig {
+                train: vec!["env".into()],
+                heldout: Vec::new(),
+            });
+            // Flag paths are relative to the working directory.
+            if let Some(s) = a.anatomies {
+                set.train = anatomies::split_spec(s);
+            }
+            if let Some(s) = a.heldout {
+                set.heldout = anatomies::split_spec(s);
+            }
+            // Its notes are repeated by the run itself.
+            set.check()
+                .map_err(|e| anyhow::anyhow!("--anatomies / --heldout: {e}"))?;
         }
         cfg.validate(a.config)?;
         let dir = a.run_dir.map(Path::to_path_buf).unwrap_or_else(|| {
@@ -185,7 +208,10 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
 /// Arguments of `mtnav eval`.
 pub struct EvalArgs<'a> {
     pub policy: &'a Path,
-    pub episodes: usize,
+    /// `None`: 100, or with `anatomies` every held-out target of every anatomy once.
+    pub episodes: Option<usize>,
+    /// A set of anatomies (`--anatomies SPEC`) instead of the env config's.
+    pub anatomies: Option<&'a str>,
     pub env: &'a Path,
     pub threads: usize,
     pub plot: Option<&'a Path>,
@@ -214,8 +240,25 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             )
         })?;
     cfg.tracking = tracking;
+    // The set is checked (syntax, arch types, seeds) before any anatomy is built.
+    let items = a
+        .anatomies
+        .map(|spec| {
+            anatomies::parse_set(&anatomies::split_spec(spec))
+                .map_err(|e| anyhow::anyhow!("--anatomies: {e}"))
+        })
+        .transpose()?;
     let env = MtEnv::from_config(cfg)?;
-    let s = evaluate_heldout(&policy, &env, a.episodes, a.threads, a.plot.is_some())?;
+    if let Some(items) = items {
+        return eval_set(a, &policy, env, &items, tracking);
+    }
+    let s = evaluate_heldout(
+        &policy,
+        &env,
+        a.episodes.unwrap_or(100),
+        a.threads,
+        a.plot.is_some(),
+    )?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&s)?)?;
     } else {
@@ -293,6 +336,87 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             .with_context(|| format!("writing the plot {}", path.display()))?;
         if !a.json {
             outln!("wrote {}", path.display())?;
+        }
+    }
+    Ok(())
+}
+
+/// A temporary directory removed when dropped (generated anatomies of `eval --anatomies`).
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// `mtnav eval --anatomies SPEC`: the policy over a set of anatomies, per anatomy and per
+/// arch type.
+fn eval_set(
+    a: &EvalArgs,
+    policy: &PolicyModel,
+    base: MtEnv,
+    items: &[anatomies::SetItem],
+    tracking: Tracking,
+) -> anyhow::Result<()> {
+    if a.plot.is_some() {
+        anyhow::bail!("--plot draws one anatomy: use it without --anatomies");
+    }
+    let tmp =
+        TempDir(std::env::temp_dir().join(format!("mtnav-eval-anatomies-{}", std::process::id())));
+    let t0 = std::time::Instant::now();
+    let tomls = anatomies::resolve(items, &base.config().anatomy, &tmp.0)?;
+    let envs = anatomies::build_envs(&base, &tomls)?;
+    let build_s = t0.elapsed().as_secs_f64();
+    let per_anatomy: Vec<usize> = envs
+        .iter()
+        .map(|e| mtnav::train::eval_targets(e).len())
+        .collect();
+    let episodes = a.episodes.unwrap_or(per_anatomy.iter().sum());
+    let s = evaluate_set(policy, &envs, episodes, a.threads, false)?;
+    let by_anatomy = mtnav::train::eval::group_summaries(&s.episodes, |e| Some(e.anatomy.clone()));
+    let by_type = mtnav::train::eval::group_summaries(&s.episodes, |e| {
+        Some(anatomies::type_label(&e.anatomy))
+    });
+    if a.json {
+        let v = serde_json::json!({
+            "summary": s,
+            "per_anatomy": by_anatomy,
+            "per_arch_type": by_type,
+        });
+        return outln!("{}", serde_json::to_string_pretty(&v)?).map_err(Into::into);
+    }
+    outln!(
+        "{}: {} episodes over {}, {tracking} tracking, deterministic policy ({:.1} s; anatomies built in {build_s:.1} s)",
+        a.policy.display(),
+        s.episodes.len(),
+        anatomies::describe(&envs),
+        s.wall_s
+    )?;
+    outln!("  success rate    {:.1} %", s.success_rate_pct)?;
+    outln!(
+        "  procedure time  {}",
+        s.procedure_time_s
+            .map_or("- (no success)".into(), |p| format!(
+                "{p:.1} s (mean over successes)"
+            ))
+    )?;
+    outln!(
+        "  path ratio      {:.1} % (mean over all episodes)",
+        s.path_ratio_pct
+    )?;
+    for (title, groups) in [("anatomy", &by_anatomy), ("arch type", &by_type)] {
+        outln!("  per {title} (episodes, success rate, procedure time, path ratio):")?;
+        for g in groups.iter() {
+            outln!(
+                "    {:<16} {:>4}  {:>5.1} %  {:>7}  {:>5.1} %",
+                g.name,
+                g.episodes,
+                g.success_rate_pct,
+                g.procedure_time_s
+                    .map_or("-".into(), |p| format!("{p:.1} s")),
+                g.path_ratio_pct
+            )?;
         }
     }
     Ok(())

@@ -194,6 +194,11 @@ impl MtEnv {
         self
     }
 
+    /// A copy of the reward (e.g. for an environment on another anatomy).
+    pub fn clone_reward(&self) -> Box<dyn Reward + Send> {
+        self.reward.clone()
+    }
+
     /// Replaces the reward (takes effect from the next reset).
     pub fn set_reward(&mut self, reward: Box<dyn Reward + Send>) {
         self.reward = reward;

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::TrainError;
+use super::anatomies::AnatomiesConfig;
 use super::expert::ExpertConfig;
 use crate::env::Tracking;
 use crate::rl::SacConfig;
@@ -85,6 +86,10 @@ pub struct TrainConfig {
     /// the paper; absent = off).
     #[serde(default)]
     pub expert: ExpertConfig,
+    /// Training and held-out anatomy sets (`[anatomies]`, [`super::anatomies`]; absent = the
+    /// env config's anatomy only, as in the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub anatomies: Option<AnatomiesConfig>,
     /// SAC hyperparameters, incl. `seed`, `total_steps`, `eval_every`, `eval_episodes`.
     #[serde(default)]
     pub sac: SacConfig,
@@ -157,6 +162,7 @@ impl Default for TrainConfig {
             trajectories: true,
             reward_scale: RewardScale::default(),
             expert: ExpertConfig::default(),
+            anatomies: None,
             sac: SacConfig::default(),
         }
     }
@@ -172,6 +178,9 @@ impl TrainConfig {
             if p.is_relative() {
                 *p = base.join(&*p);
             }
+        }
+        if let Some(a) = &mut cfg.anatomies {
+            a.resolve_paths(base);
         }
         Ok(cfg)
     }
@@ -212,6 +221,12 @@ impl TrainConfig {
         }
         if !(self.expert.action_noise >= 0.0 && self.expert.action_noise.is_finite()) {
             return bad("expert.action_noise", "must be a finite number >= 0");
+        }
+        if let Some(a) = &self.anatomies {
+            a.check().map_err(|msg| TrainError::Config {
+                path: path.to_path_buf(),
+                msg,
+            })?;
         }
         for (name, v) in [
             ("dense", self.reward_scale.dense),

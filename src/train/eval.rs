@@ -2,8 +2,10 @@
 //! 100 episodes over the 20 targets unused in training, `μ` as the action).
 //!
 //! Episode `i` navigates to held-out target `i mod 20` (the test targets in anatomy order:
-//! LICA 0–9, then RICA 0–9) and is reset with seed `EVAL_SEED + i`. The policy is
-//! deterministic, so the result does not depend on how episodes are split over threads.
+//! LICA 0–9, then RICA 0–9) and is reset with seed `EVAL_SEED + i`. Over a set of anatomies
+//! ([`evaluate_set`]) episode `i` goes to the anatomy and target of
+//! [`super::anatomies::schedule`]. The policy is deterministic, so the result does not depend
+//! on how episodes are split over threads.
 
 use serde::Serialize;
 
@@ -19,6 +21,8 @@ pub const EVAL_SEED: u64 = 1_000_000;
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalEpisode {
     pub index: usize,
+    /// Id of the anatomy the episode ran in.
+    pub anatomy: String,
     pub target: TargetRef,
     pub success: bool,
     pub steps: usize,
@@ -83,38 +87,55 @@ pub fn evaluate_heldout<A: Act + Sync + ?Sized>(
     threads: usize,
     record_trajectories: bool,
 ) -> Result<EvalSummary, TrainError> {
+    evaluate_set(
+        policy,
+        std::slice::from_ref(env),
+        episodes,
+        threads,
+        record_trajectories,
+    )
+}
+
+/// [`evaluate_heldout`] over the held-out targets of several anatomies (one environment
+/// each), episode `i` to the anatomy and target of [`super::anatomies::schedule`].
+pub fn evaluate_set<A: Act + Sync + ?Sized>(
+    policy: &A,
+    envs: &[MtEnv],
+    episodes: usize,
+    threads: usize,
+    record_trajectories: bool,
+) -> Result<EvalSummary, TrainError> {
     let t0 = std::time::Instant::now();
-    let targets = eval_targets(env);
-    if targets.is_empty() {
+    let plan = super::anatomies::schedule(envs, Split::Test, episodes);
+    if plan.is_empty() {
         return Err(TrainError::Env(crate::env::EnvError::AnatomyContent {
-            anatomy: env.anatomy().id.clone(),
+            anatomy: envs
+                .iter()
+                .map(|e| e.anatomy().id.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
             cause: "no held-out (test) targets to evaluate on".into(),
         }));
     }
-    let eps = parallel_episodes(env, episodes, threads, |env, i| {
-        run_eval_episode(
-            policy,
-            env,
-            &targets[i % targets.len()],
-            i,
-            record_trajectories,
-        )
+    let eps = parallel_episodes(envs, episodes, threads, |envs, i| {
+        let (a, target) = &plan[i];
+        run_eval_episode(policy, &mut envs[*a], target, i, record_trajectories)
     })?;
     Ok(summarise(eps, t0.elapsed().as_secs_f64()))
 }
 
 /// Runs episodes `0..n` split over `threads` threads (0 = one per core), each thread with its
-/// own clone of `env` (episode `i` on thread `i mod threads`); results in episode order, so
+/// own clone of `envs` (episode `i` on thread `i mod threads`); results in episode order, so
 /// they do not depend on the thread count when each episode is a function of `i`.
 pub(crate) fn parallel_episodes<T, F>(
-    env: &MtEnv,
+    envs: &[MtEnv],
     n: usize,
     threads: usize,
     episode: F,
 ) -> Result<Vec<T>, TrainError>
 where
     T: Send,
-    F: Fn(&mut MtEnv, usize) -> Result<T, TrainError> + Sync,
+    F: Fn(&mut [MtEnv], usize) -> Result<T, TrainError> + Sync,
 {
     let threads = if threads == 0 {
         std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -125,12 +146,12 @@ where
     let results: Vec<Result<Vec<(usize, T)>, TrainError>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..threads)
             .map(|k| {
-                let mut env = env.clone();
+                let mut envs = envs.to_vec();
                 let episode = &episode;
                 s.spawn(move || {
                     (k..n)
                         .step_by(threads)
-                        .map(|i| episode(&mut env, i).map(|r| (i, r)))
+                        .map(|i| episode(&mut envs, i).map(|r| (i, r)))
                         .collect()
                 })
             })
@@ -216,6 +237,7 @@ fn run_eval_episode<A: Act + ?Sized>(
     let info = env.info();
     Ok(EvalEpisode {
         index,
+        anatomy: env.anatomy().id.clone(),
         target: target.clone(),
         success: info.success,
         steps: info.steps,
@@ -230,4 +252,47 @@ fn run_eval_episode<A: Act + ?Sized>(
         wall_force_max_n: info.wall_force_max_n,
         trajectory,
     })
+}
+
+/// The paper's metrics of one group of an evaluation's episodes (e.g. one anatomy).
+#[derive(Clone, Debug, Serialize)]
+pub struct GroupSummary {
+    /// The anatomy id or arch type.
+    pub name: String,
+    pub episodes: usize,
+    pub success_rate_pct: f64,
+    pub procedure_time_s: Option<f64>,
+    pub path_ratio_pct: f64,
+}
+
+/// Per-group metrics of `episodes`, groups in first-appearance order; `key` names an
+/// episode's group (`None`: left out).
+pub fn group_summaries(
+    episodes: &[EvalEpisode],
+    key: impl Fn(&EvalEpisode) -> Option<String>,
+) -> Vec<GroupSummary> {
+    let mut names: Vec<String> = Vec::new();
+    for e in episodes {
+        if let Some(k) = key(e).filter(|k| !names.contains(k)) {
+            names.push(k);
+        }
+    }
+    names
+        .into_iter()
+        .map(|name| {
+            let eps: Vec<EvalEpisode> = episodes
+                .iter()
+                .filter(|e| key(e).as_deref() == Some(name.as_str()))
+                .cloned()
+                .collect();
+            let s = summarise(eps, 0.0);
+            GroupSummary {
+                name,
+                episodes: s.episodes.len(),
+                success_rate_pct: s.success_rate_pct,
+                procedure_time_s: s.procedure_time_s,
+                path_ratio_pct: s.path_ratio_pct,
+            }
+        })
+        .collect()
 }

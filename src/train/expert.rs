@@ -14,8 +14,14 @@
 //! et al. 2023, "Efficient online reinforcement learning with offline data"). The held-out
 //! targets are never driven. `episodes = 0` is the paper's SAC.
 //!
-//! The expert replay is a pure function of the environment config and the episode count, so
-//! a resumed run rebuilds it instead of checkpointing it.
+//! Over several training anatomies ([`expert_replay_set`]) episode `i` goes to the anatomy and
+//! training target of [`super::anatomies::schedule`] (anatomies in turn, each one's targets
+//! alternating between the sides) and the first pass — as many episodes as the set has
+//! training targets — is noise-free. The scripted expert reads the anatomy's centrelines, so
+//! it drives every anatomy (generated ones included) as it drives kcl-mt.
+//!
+//! The expert replay is a pure function of the environment config, the anatomy set and the
+//! episode count, so a resumed run rebuilds it instead of checkpointing it.
 
 use serde::{Deserialize, Serialize};
 
@@ -80,21 +86,30 @@ pub fn expert_replay(
     cfg: &ExpertConfig,
     threads: usize,
 ) -> Result<(EpisodeReplay, ExpertStats), TrainError> {
+    expert_replay_set(std::slice::from_ref(env), cfg, threads)
+}
+
+/// [`expert_replay`] over the training targets of several anatomies (see the module docs).
+pub fn expert_replay_set(
+    envs: &[MtEnv],
+    cfg: &ExpertConfig,
+    threads: usize,
+) -> Result<(EpisodeReplay, ExpertStats), TrainError> {
     let t0 = std::time::Instant::now();
-    let targets = list_targets(env.anatomy(), Split::Train);
-    let n = if targets.is_empty() { 0 } else { cfg.episodes };
-    let eps = super::eval::parallel_episodes(env, n, threads, |env, i| {
-        let t = &targets[i % targets.len()];
-        let noise = if i < targets.len() {
-            0.0
-        } else {
-            cfg.action_noise
-        };
+    let plan = super::anatomies::schedule(envs, Split::Train, cfg.episodes);
+    let clean: usize = envs
+        .iter()
+        .map(|e| list_targets(e.anatomy(), Split::Train).len())
+        .sum();
+    let eps = super::eval::parallel_episodes(envs, plan.len(), threads, |envs, i| {
+        let (a, t) = &plan[i];
+        let noise = if i < clean { 0.0 } else { cfg.action_noise };
         let seed = EXPERT_SEED + i as u64;
-        crate::scripted::run_episode_noisy(env, t, seed, noise).map_err(TrainError::from)
+        crate::scripted::run_episode_noisy(&mut envs[*a], t, seed, noise).map_err(TrainError::from)
     })?;
     let total: usize = eps.iter().map(|e| e.actions.len()).sum();
-    let mut replay = EpisodeReplay::new(env.obs_dim(), env.act_dim(), total.max(1));
+    let (od, ad) = envs.first().map_or((0, 0), |e| (e.obs_dim(), e.act_dim()));
+    let mut replay = EpisodeReplay::new(od, ad, total.max(1));
     let (mut successes, mut ratio) = (0, 0.0);
     for ep in &eps {
         successes += usize::from(ep.info.success);

@@ -8,6 +8,7 @@
 //! builds the reward), [`expert`] (scripted-expert transitions in the replay), [`eval`] (held-out evaluation), [`rundir`] (files of a run),
 //! [`trainer`] (the loop, the workers, resume — its module docs say what is kept).
 
+pub mod anatomies;
 pub mod config;
 mod error;
 pub mod eval;
@@ -16,10 +17,11 @@ pub mod reward;
 pub mod rundir;
 pub mod trainer;
 
+pub use anatomies::AnatomiesConfig;
 pub use config::{RewardKind, TrainConfig};
 pub use error::TrainError;
-pub use eval::{EvalEpisode, EvalSummary, eval_targets, evaluate_heldout};
-pub use expert::{ExpertConfig, ExpertStats, expert_replay};
+pub use eval::{EvalEpisode, EvalSummary, eval_targets, evaluate_heldout, evaluate_set};
+pub use expert::{ExpertConfig, ExpertStats, expert_replay, expert_replay_set};
 pub use reward::{SHAPING_ALPHA, load_irl, make_reward, make_reward_with};
 pub use rundir::{BestEval, CheckpointState};
 pub use trainer::{EvalRecord, Event, ProgressInfo, TrainReport, policy_snapshot, train_run};

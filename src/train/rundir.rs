@@ -16,6 +16,7 @@
 //!   final.safetensors (+ .json)   policy at the end of the run
 //!   trajectories/eval-STEP.csv    tip trajectories of every evaluation episode
 //!   expert.json            what the scripted-expert replay holds (with `[expert]` on)
+//!   anatomies/ID/          generated anatomies of `[anatomies]` (written once, reused on resume)
 //! ```
 //!
 //! Every file but the CSVs (appended row by row, flushed before each checkpoint) is written
@@ -24,6 +25,7 @@
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
@@ -38,16 +40,19 @@ pub const EVAL_TARGETS_CSV: &str = "eval_targets.csv";
 pub const CHECKPOINT_JSON: &str = "checkpoint.json";
 pub const CONFIG_TOML: &str = "config.toml";
 
-pub const TRAIN_HEADER: &str = "step,episode,worker,target,return,length,success,path_ratio_pct,updates,q1_loss,q2_loss,policy_loss,alpha_loss,alpha,entropy,q_mean,bc_loss,steps_per_s,wall_s";
+pub const TRAIN_HEADER: &str = "step,episode,worker,target,return,length,success,path_ratio_pct,updates,q1_loss,q2_loss,policy_loss,alpha_loss,alpha,entropy,q_mean,bc_loss,steps_per_s,wall_s,anatomy";
 pub const EVAL_HEADER: &str = "eval,step,wall_s,updates,episodes,success_rate_pct,procedure_time_s,path_ratio_pct,mean_return,eval_wall_s,best";
-pub const EVAL_TARGETS_HEADER: &str = "step,episode,target,success,steps,procedure_time_s,path_ratio_pct,return,max_contact_force_n,sim_error,unconverged_substeps,tip_force_mean_n,tip_force_max_n,wall_force_max_n";
-pub const TRAJECTORY_HEADER: &str =
-    "episode,target,success,t_s,gw_x,gw_y,gw_z,cath_x,cath_y,cath_z,gw_xp,gw_zp,cath_xp,cath_zp";
+pub const EVAL_TARGETS_HEADER: &str = "step,episode,target,success,steps,procedure_time_s,path_ratio_pct,return,max_contact_force_n,sim_error,unconverged_substeps,tip_force_mean_n,tip_force_max_n,wall_force_max_n,anatomy";
+pub const TRAJECTORY_HEADER: &str = "episode,target,success,t_s,gw_x,gw_y,gw_z,cath_x,cath_y,cath_z,gw_xp,gw_zp,cath_xp,cath_zp,anatomy";
+
+/// The column `train.csv` and `eval_targets.csv` gained with anatomy sets (issue 18); files of
+/// older runs lack it and get it on `--resume` ([`truncate_after`]).
+pub const ANATOMY_COLUMN: &str = "anatomy";
 
 /// One `eval_targets.csv` row (no newline) for an evaluation episode at exploration `step`.
 pub fn eval_target_row(step: u64, e: &super::eval::EvalEpisode) -> String {
     format!(
-        "{step},{},{},{},{},{:.3},{:.2},{:.4},{:.4},{},{},{:.4},{:.4},{:.4}",
+        "{step},{},{},{},{},{:.3},{:.2},{:.4},{:.4},{},{},{:.4},{:.4},{:.4},{}",
         e.index,
         e.target,
         u8::from(e.success),
@@ -60,7 +65,8 @@ pub fn eval_target_row(step: u64, e: &super::eval::EvalEpisode) -> String {
         e.unconverged_substeps,
         e.tip_force_mean_n,
         e.tip_force_max_n,
-        e.wall_force_max_n
+        e.wall_force_max_n,
+        e.anatomy
     )
 }
 
@@ -201,12 +207,22 @@ impl Logs {
 
 /// After a kill: drops the CSV rows logged after the checkpoint's step (their first column is
 /// the step), so the resumed run appends without duplicates; deletes later trajectory files.
-pub fn truncate_after(run_dir: &Path, step: u64) -> Result<(), TrainError> {
+/// A `train.csv` / `eval_targets.csv` of an older mtnav (its header is this one's without the
+/// last column, [`ANATOMY_COLUMN`]) gets that column, filled with `anatomy` (the run's one
+/// anatomy: older runs had one).
+pub fn truncate_after(run_dir: &Path, step: u64, anatomy: &str) -> Result<(), TrainError> {
     for name in [TRAIN_CSV, EVAL_CSV, EVAL_TARGETS_CSV] {
         let p = run_dir.join(name);
         let Ok(text) = std::fs::read_to_string(&p) else {
             continue;
         };
+        let header = match name {
+            TRAIN_CSV => TRAIN_HEADER,
+            EVAL_TARGETS_CSV => EVAL_TARGETS_HEADER,
+            _ => EVAL_HEADER,
+        };
+        let old = header.strip_suffix(&format!(",{ANATOMY_COLUMN}"));
+        let migrate = old.is_some() && text.lines().next() == old;
         let mut out = String::with_capacity(text.len());
         for (i, line) in text.lines().enumerate() {
             let col = if name == EVAL_CSV { 1 } else { 0 };
@@ -218,6 +234,10 @@ pub fn truncate_after(run_dir: &Path, step: u64) -> Result<(), TrainError> {
                     .is_some_and(|s| s <= step);
             if keep {
                 out.push_str(line);
+                if migrate {
+                    out.push(',');
+                    out.push_str(if i == 0 { ANATOMY_COLUMN } else { anatomy });
+                }
                 out.push('\n');
             }
         }
@@ -303,11 +323,12 @@ pub fn log_eval(
 }
 
 /// Writes the tip trajectories of an evaluation as CSV (atomic): one row per episode and
-/// time (reset = 0 s), tips in mm (simulation frame) and in image coordinates (x', z').
+/// time (reset = 0 s), tips in mm (simulation frame) and in image coordinates (x', z') of the
+/// episode's anatomy (found in `anatomies` by id; episodes of other anatomies are left out).
 pub fn write_trajectories(
     path: &Path,
     s: &EvalSummary,
-    anatomy: &Anatomy,
+    anatomies: &[Arc<Anatomy>],
     control_hz: f64,
 ) -> Result<(), TrainError> {
     use std::fmt::Write as _;
@@ -315,12 +336,15 @@ pub fn write_trajectories(
     out.push_str(TRAJECTORY_HEADER);
     out.push('\n');
     for e in &s.episodes {
+        let Some(anatomy) = anatomies.iter().find(|a| a.id == e.anatomy) else {
+            continue;
+        };
         for (k, [gw, cath]) in e.trajectory.iter().enumerate() {
             let g2 = anatomy.fluoro.project(&crate::anatomy::Vec3::from(*gw));
             let c2 = anatomy.fluoro.project(&crate::anatomy::Vec3::from(*cath));
             let _ = writeln!(
                 out,
-                "{},{},{},{:.4},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
+                "{},{},{},{:.4},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{}",
                 e.index,
                 e.target,
                 u8::from(e.success),
@@ -334,7 +358,8 @@ pub fn write_trajectories(
                 g2[0],
                 g2[1],
                 c2[0],
-                c2[1]
+                c2[1],
+                e.anatomy
             );
         }
     }

@@ -12,6 +12,11 @@
 //! episode order). `workers = 0`: one thread alternates acting (with the live networks) and
 //! updating, step by step, like `rl::train` — reproducible bit for bit.
 //!
+//! **Anatomies** (`[anatomies]`, [`super::anatomies`]): each episode's training anatomy is
+//! drawn from its reset seed (the worker's or, with `workers = 0`, the learner's seed stream),
+//! so a resumed `workers = 0` run draws the same anatomies; evaluations run over the held-out
+//! set. Generated anatomies are written once to `RUN/anatomies/` and reloaded on resume.
+//!
 //! **Counting.** Exploration steps are counted when an episode is stored; evaluation,
 //! checkpoint and the end of the run are checked at episode boundaries (a run may overshoot
 //! `total_steps` by less than one episode; in-progress worker episodes at the end are
@@ -41,13 +46,14 @@ use std::time::{Duration, Instant};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
+use super::anatomies::{self, draw_anatomy};
 use super::error::io;
-use super::eval::{EvalSummary, evaluate_heldout};
-use super::expert::{ExpertStats, expert_replay};
+use super::eval::{EvalSummary, evaluate_set};
+use super::expert::{ExpertStats, expert_replay_set};
 use super::rundir::{self, BestEval, CheckpointState, Logs};
 use super::{TrainConfig, TrainError, make_reward};
 use crate::anatomy::Split;
-use crate::env::{EnvConfig, MtEnv, TargetRef};
+use crate::env::{ACT_DIM, EnvConfig, MtEnv, TargetRef};
 use crate::rl::{Env, EpisodeReplay, Losses, PolicyArch, PolicyModel, Sac, SeqBatch};
 
 /// What the caller (progress bar) is told.
@@ -147,12 +153,11 @@ pub fn train_run(
     let reward = make_reward(cfg.reward, &cfg.irl_models, &env)?;
     env.set_reward(reward);
     env.set_reset_split(Split::Train)?;
-    let eval_env = env.clone();
 
     std::fs::create_dir_all(run_dir.join("checkpoints"))
         .map_err(io(run_dir, "cannot create the run directory"))?;
     if let Some(st) = &state {
-        rundir::truncate_after(run_dir, st.step)?;
+        rundir::truncate_after(run_dir, st.step, &env.anatomy().id)?;
     } else {
         rundir::write_atomic(
             &run_dir.join(rundir::CONFIG_TOML),
@@ -161,6 +166,50 @@ pub fn train_run(
         let env_text = toml::to_string(&env_cfg).unwrap_or_default();
         rundir::write_atomic(&run_dir.join("env.toml"), env_text.as_bytes())?;
     }
+    // The anatomy sets (one environment each; the env config's anatomy alone by default).
+    let env_anatomy = env.anatomy().id.clone();
+    let sets = anatomies::run_sets(
+        cfg.anatomies.as_ref(),
+        env,
+        &run_dir.join("anatomies"),
+        &run_dir.join(rundir::CONFIG_TOML),
+    )?;
+    if cfg.anatomies.is_some() {
+        let same = sets.eval.len() == sets.train.len()
+            && sets
+                .eval
+                .iter()
+                .zip(&sets.train)
+                .all(|(a, b)| a.anatomy().id == b.anatomy().id);
+        observer(&Event::Note(format!(
+            "training on {}; evaluating on {} [{:.1} s to generate and build]",
+            anatomies::describe(&sets.train),
+            if same {
+                "their held-out targets".to_string()
+            } else {
+                format!("the held-out {}", anatomies::describe(&sets.eval))
+            },
+            sets.build_s
+        )));
+        for n in &sets.notes {
+            observer(&Event::Note(n.clone()));
+        }
+        let others = sets
+            .train
+            .iter()
+            .chain(&sets.eval)
+            .filter(|e| e.anatomy().id != env_anatomy)
+            .count();
+        if cfg.reward != super::RewardKind::Dense && others > 0 {
+            observer(&Event::Note(format!(
+                "the {} reward's IRL networks were fitted on demonstrations in `{env_anatomy}`: on the {others} other anatomies they are used as-is (their input is the observation, which means other vessels there)",
+                cfg.reward
+            )));
+        }
+    }
+    let mut envs = sets.train;
+    let eval_envs = sets.eval;
+    let env = &envs[0];
     let logs = Logs::open(run_dir)?;
 
     // Building the expert replay is part of the run's wall time (every session).
@@ -169,7 +218,7 @@ pub fn train_run(
         observer(&Event::ExpertStarted {
             episodes: cfg.expert.episodes,
         });
-        let (replay, stats) = expert_replay(&env, &cfg.expert, cfg.eval_threads)?;
+        let (replay, stats) = expert_replay_set(&envs, &cfg.expert, cfg.eval_threads)?;
         let json = serde_json::to_string_pretty(&stats).unwrap_or_default();
         rundir::write_atomic(&run_dir.join("expert.json"), json.as_bytes())?;
         observer(&Event::Expert(stats));
@@ -205,8 +254,10 @@ pub fn train_run(
             )));
         }
     }
+    let train_ids = envs.iter().map(|e| e.anatomy().id.clone()).collect();
     let mut learner = Learner {
         cfg: cfg.clone(),
+        train_ids,
         run_dir: run_dir.to_path_buf(),
         replay,
         expert,
@@ -236,7 +287,7 @@ pub fn train_run(
         losses: LossAcc::default(),
         window: VecDeque::new(),
         logs,
-        eval_env,
+        eval_envs,
         sac,
     };
     learner.window.push_back((0.0, step0));
@@ -250,9 +301,9 @@ pub fn train_run(
 
     if learner.step < cfg.sac.total_steps {
         if cfg.workers == 0 {
-            learner.run_sync(&mut env, random_until, observer)?;
+            learner.run_sync(&mut envs, random_until, observer)?;
         } else {
-            learner.run_threaded(&env, random_until, observer)?;
+            learner.run_threaded(&envs, random_until, observer)?;
         }
     }
     learner.finish(observer)?;
@@ -277,6 +328,13 @@ fn config_text(cfg: &TrainConfig) -> String {
         irl_models: abs(&cfg.irl_models),
         ..cfg.clone()
     };
+    if let Some(a) = &mut resolved.anatomies {
+        for it in a.train.iter_mut().chain(a.heldout.iter_mut()) {
+            if it.ends_with(".toml") {
+                *it = abs(Path::new(it.as_str())).display().to_string();
+            }
+        }
+    }
     // The scale this run's SAC uses.
     resolved.sac.reward_scale = cfg.reward_scale.of(cfg.reward);
     format!(
@@ -307,6 +365,8 @@ pub fn policy_snapshot(sac: &Sac) -> PolicyModel {
 /// One finished training episode (from a worker, or from the synchronous loop).
 struct EpisodeData {
     worker: usize,
+    /// Index of the training anatomy.
+    anatomy: usize,
     /// `(n + 1) · obs_dim` observations, `n · act_dim` actions, `n` rewards.
     obs: Vec<f32>,
     act: Vec<f32>,
@@ -364,6 +424,8 @@ impl LossAcc {
 
 struct Learner {
     cfg: TrainConfig,
+    /// Ids of the training anatomies (the `anatomy` column of `train.csv`).
+    train_ids: Vec<String>,
     run_dir: PathBuf,
     sac: Sac,
     replay: EpisodeReplay,
@@ -395,7 +457,8 @@ struct Learner {
     /// (session seconds, step) of recent episode ends, for steps/s.
     window: VecDeque<(f64, u64)>,
     logs: Logs,
-    eval_env: MtEnv,
+    /// The evaluation environments (one per held-out anatomy).
+    eval_envs: Vec<MtEnv>,
 }
 
 impl Learner {
@@ -504,7 +567,7 @@ impl Learner {
         let wall = self.wall_s();
         writeln!(
             self.logs.train,
-            "{},{},{},{},{:.5},{},{},{:.2},{},{losses},{sps:.2},{wall:.1}",
+            "{},{},{},{},{:.5},{},{},{:.2},{},{losses},{sps:.2},{wall:.1},{}",
             self.step,
             self.episodes,
             ep.worker,
@@ -514,6 +577,7 @@ impl Learner {
             u8::from(ep.success),
             100.0 * ep.path_ratio,
             self.sac.updates,
+            self.train_ids.get(ep.anatomy).map_or("?", String::as_str),
         )
         .map_err(io(&self.run_dir.join(rundir::TRAIN_CSV), "cannot write"))?;
         // One row per few seconds: flush so `tail -f train.csv` follows the run.
@@ -554,9 +618,9 @@ impl Learner {
         }
         let t0 = Instant::now();
         let policy = policy_snapshot(&self.sac);
-        let s: EvalSummary = evaluate_heldout(
+        let s: EvalSummary = evaluate_set(
             &policy,
-            &self.eval_env,
+            &self.eval_envs,
             self.cfg.sac.eval_episodes,
             self.cfg.eval_threads,
             self.cfg.trajectories,
@@ -592,14 +656,15 @@ impl Learner {
             is_best,
         )?;
         if self.cfg.trajectories {
-            let hz = self.eval_env.sim().config().control_hz;
+            let hz = self.eval_envs[0].sim().config().control_hz;
+            let anatomies: Vec<_> = self.eval_envs.iter().map(|e| e.anatomy().clone()).collect();
             let p = rundir::trajectory_path(&self.run_dir, self.step);
-            rundir::write_trajectories(&p, &s, self.eval_env.anatomy(), hz)?;
+            rundir::write_trajectories(&p, &s, &anatomies, hz)?;
             if is_best {
                 rundir::write_trajectories(
                     &self.run_dir.join("best_trajectories.csv"),
                     &s,
-                    self.eval_env.anatomy(),
+                    &anatomies,
                     hz,
                 )?;
             }
@@ -678,16 +743,20 @@ impl Learner {
     /// `workers = 0`: act and update in one thread, step by step.
     fn run_sync(
         &mut self,
-        env: &mut MtEnv,
+        envs: &mut [MtEnv],
         random_until: u64,
         observer: &mut dyn FnMut(&Event),
     ) -> Result<(), TrainError> {
         let ad = self.sac.act_dim;
         loop {
-            let obs0 = env.reset(self.seed_rng.random());
+            let seed: u64 = self.seed_rng.random();
+            let a = draw_anatomy(seed, envs.len());
+            let env = &mut envs[a];
+            let obs0 = env.reset(seed);
             let target = env.target().clone();
             let mut ep = EpisodeData {
                 worker: 0,
+                anatomy: a,
                 obs: obs0.clone(),
                 act: Vec::new(),
                 rew: Vec::new(),
@@ -735,7 +804,7 @@ impl Learner {
     /// `workers ≥ 1`: rollout threads + this learner thread.
     fn run_threaded(
         &mut self,
-        env: &MtEnv,
+        envs: &[MtEnv],
         random_until: u64,
         observer: &mut dyn FnMut(&Event),
     ) -> Result<(), TrainError> {
@@ -753,12 +822,12 @@ impl Learner {
         std::thread::scope(|s| {
             for k in 0..w {
                 let tx = tx.clone();
-                let mut env = env.clone();
+                let mut envs = envs.to_vec();
                 let shared = &shared;
                 s.spawn(move || {
                     let rng =
                         StdRng::seed_from_u64(seed ^ 0x00E1_9A0E ^ step0 ^ ((k as u64 + 1) << 40));
-                    worker(k, &mut env, shared, tx, rng);
+                    worker(k, &mut envs, shared, tx, rng);
                 });
             }
             drop(tx);
@@ -777,8 +846,8 @@ impl Learner {
     ) -> Result<(), TrainError> {
         // The learner may lag the update-to-data ratio by at most one episode's worth of
         // updates before it stops taking episodes (the workers then block on the channel).
-        let lag =
-            (self.eval_env.config().max_steps as f64 * self.cfg.sac.update_to_data).ceil() as u64;
+        let lag = (self.eval_envs[0].config().max_steps as f64 * self.cfg.sac.update_to_data).ceil()
+            as u64;
         loop {
             let owed = self.owed_updates();
             let msg = if owed > lag {
@@ -825,20 +894,24 @@ struct Shared {
 /// A rollout worker: whole episodes with the latest policy snapshot, until `stop`.
 fn worker(
     k: usize,
-    env: &mut MtEnv,
+    envs: &mut [MtEnv],
     shared: &Shared,
     tx: SyncSender<EpisodeData>,
     mut rng: StdRng,
 ) {
-    let ad = env.act_dim();
+    let ad = ACT_DIM;
     while !shared.stop.load(Ordering::Relaxed) {
         let policy = match shared.policy.lock() {
             Ok(p) => p.clone(),
             Err(_) => return,
         };
-        let obs0 = env.reset(rng.random());
+        let seed: u64 = rng.random();
+        let a = draw_anatomy(seed, envs.len());
+        let env = &mut envs[a];
+        let obs0 = env.reset(seed);
         let mut ep = EpisodeData {
             worker: k,
+            anatomy: a,
             obs: obs0.clone(),
             act: Vec::new(),
             rew: Vec::new(),
