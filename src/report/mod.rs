@@ -373,6 +373,45 @@ fn markdown(
          vessel-rupture figure are reported by the paper's 2026 follow-up (TD-MPC2 vs SAC).\n\n",
     );
 
+    let sets: Vec<&Run> = runs
+        .iter()
+        .filter(|r| r.anatomy_sets.is_some() || r.anatomies().len() > 1)
+        .collect();
+    if !sets.is_empty() {
+        s.push_str("## Held-out anatomies\n\n");
+        s.push_str(
+            "Runs trained or evaluated over a set of anatomies (`[anatomies]`, issue 18), at \
+             their best evaluation: success rate, procedure time and path ratio per arch type \
+             (generated anatomies; others by name) and per anatomy. The best evaluation is \
+             chosen on these same episodes, as the paper chooses it on its held-out targets.\n\n",
+        );
+        for r in sets {
+            let spec = |v: &[String]| {
+                if v.is_empty() {
+                    "the training anatomies' held-out targets".to_string()
+                } else {
+                    format!("`{}`", v.join(","))
+                }
+            };
+            let _ = writeln!(
+                s,
+                "### {} (best evaluation at {} steps)\n",
+                r.name,
+                r.best_eval().step
+            );
+            if let Some(a) = &r.anatomy_sets {
+                let _ = writeln!(
+                    s,
+                    "Training set `{}`; evaluated on {}.\n",
+                    a.train.join(","),
+                    spec(&a.heldout)
+                );
+            }
+            s.push_str(&tables::markdown_anatomies(r));
+            s.push('\n');
+        }
+    }
+
     let re: Vec<&Run> = runs.iter().filter(|r| r.reeval.is_some()).collect();
     if !re.is_empty() {
         s.push_str("## Best policies re-evaluated (`mtnav pipeline`)\n\n");

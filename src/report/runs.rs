@@ -35,6 +35,8 @@ pub struct EvalPoint {
 pub struct Episode {
     /// `region:test:index`.
     pub target: String,
+    /// The anatomy's id (`None` in files of runs before anatomy sets, which had one anatomy).
+    pub anatomy: Option<String>,
     pub success: bool,
     /// Steps / control rate (s).
     pub procedure_time_s: f64,
@@ -68,6 +70,8 @@ pub struct Run {
     pub bc_weight: f32,
     /// `sac.total_steps` of the config.
     pub total_steps: u64,
+    /// The run's `[anatomies]` (training / held-out sets), if any.
+    pub anatomy_sets: Option<crate::train::AnatomiesConfig>,
     /// Exploration steps of the last checkpoint (`None` without a readable checkpoint.json).
     pub trained_steps: Option<u64>,
     /// Training wall time at the last checkpoint (s).
@@ -85,6 +89,29 @@ pub struct Run {
 impl Run {
     pub fn best_eval(&self) -> &EvalPoint {
         &self.evals[self.best]
+    }
+
+    /// The anatomies of the best evaluation's episodes, in first-appearance order (empty for
+    /// a run of an older mtnav, whose files name none).
+    pub fn anatomies(&self) -> Vec<&str> {
+        let mut out: Vec<&str> = Vec::new();
+        for e in &self.best_episodes {
+            if let Some(a) = e.anatomy.as_deref().filter(|a| !out.contains(a)) {
+                out.push(a);
+            }
+        }
+        out
+    }
+}
+
+impl Episode {
+    /// What paired t-tests pair on: the target, or `anatomy/target` when `multi` (the run was
+    /// evaluated over several anatomies, whose `lica:test:0` are different places).
+    pub fn pair_key(&self, multi: bool) -> String {
+        match (&self.anatomy, multi) {
+            (Some(a), true) => format!("{a}/{}", self.target),
+            _ => self.target.clone(),
+        }
     }
 }
 
@@ -178,6 +205,7 @@ pub fn load_run(dir: &Path) -> Result<Run, ReportError> {
         expert_episodes: cfg.expert.episodes,
         bc_weight: cfg.sac.bc_weight,
         total_steps: cfg.sac.total_steps,
+        anatomy_sets: cfg.anatomies.clone(),
         trained_steps: ckpt.as_ref().map(|c| c.step),
         wall_s: ckpt.as_ref().map(|c| c.wall_s),
         evals,
@@ -265,6 +293,7 @@ pub fn read_episodes(path: &Path, step: u64) -> Result<Vec<Episode>, ReportError
             "path_ratio_pct",
         ],
     )?;
+    let with_anatomy = csv.has(rundir::ANATOMY_COLUMN);
     let mut out = Vec::new();
     let with_forces = csv.has("tip_force_mean_n");
     for r in csv.rows() {
@@ -282,6 +311,11 @@ pub fn read_episodes(path: &Path, step: u64) -> Result<Vec<Episode>, ReportError
         };
         out.push(Episode {
             target: r.str("target")?.to_string(),
+            anatomy: if with_anatomy {
+                Some(r.str(rundir::ANATOMY_COLUMN)?.to_string())
+            } else {
+                None
+            },
             success: r.flag("success")?,
             procedure_time_s: r.f64("procedure_time_s")?,
             path_ratio_pct: r.f64("path_ratio_pct")?,

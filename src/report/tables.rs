@@ -71,7 +71,10 @@ impl<'a> Group<'a> {
     /// Per held-out target, pooled over the group's best evaluations: success rate (%),
     /// mean procedure time of the successes (s), mean path ratio (%).
     pub fn per_target(&self) -> BTreeMap<String, TargetOutcome> {
-        per_target(self.runs.iter().flat_map(|r| &r.best_episodes))
+        per_target(self.runs.iter().flat_map(|r| {
+            let multi = r.anatomies().len() > 1;
+            r.best_episodes.iter().map(move |e| (e.pair_key(multi), e))
+        }))
     }
 }
 
@@ -84,13 +87,14 @@ pub struct TargetOutcome {
     pub path_ratio_pct: f64,
 }
 
-/// Pools episodes by target.
+/// Pools episodes by key (the target, or `anatomy/target` over several anatomies:
+/// [`Episode::pair_key`]).
 pub fn per_target<'a>(
-    eps: impl IntoIterator<Item = &'a Episode>,
+    eps: impl IntoIterator<Item = (String, &'a Episode)>,
 ) -> BTreeMap<String, TargetOutcome> {
     let mut by: BTreeMap<String, Vec<&Episode>> = BTreeMap::new();
-    for e in eps {
-        by.entry(e.target.clone()).or_default().push(e);
+    for (k, e) in eps {
+        by.entry(k).or_default().push(e);
     }
     by.into_iter()
         .map(|(t, v)| {
@@ -308,4 +312,44 @@ pub fn markdown_comparison(c: &Comparison, table2: bool) -> String {
         paper(pb),
         fmt_test(&c.path),
     )
+}
+
+/// The per-anatomy tables of a run evaluated over a set of anatomies (at its best
+/// evaluation): by arch type (generated anatomies; others by id) and by anatomy, each with
+/// episodes, success rate (%), procedure time (s, mean over successes) and path ratio (%).
+pub fn markdown_anatomies(run: &Run) -> String {
+    use crate::train::anatomies::type_label;
+    use std::fmt::Write as _;
+    let eps = &run.best_episodes;
+    let name = |e: &Episode| e.anatomy.clone().unwrap_or_else(|| "?".into());
+    let row = |o: &TargetOutcome| {
+        format!(
+            "{} | {:.1} | {} | {:.1}",
+            o.episodes,
+            o.success_rate_pct,
+            o.procedure_time_s.map_or("–".into(), |p| format!("{p:.1}")),
+            o.path_ratio_pct
+        )
+    };
+    let mut s = String::from(
+        "| Arch type | Anatomies | Episodes | Success rate (%) | Procedure time (s) | Path ratio (%) |\n|---|---|---|---|---|---|\n",
+    );
+    let by_type = per_target(eps.iter().map(|e| (type_label(&name(e)), e)));
+    for (t, o) in &by_type {
+        let mut ids: Vec<String> = eps
+            .iter()
+            .filter(|e| &type_label(&name(e)) == t)
+            .map(name)
+            .collect();
+        ids.sort();
+        ids.dedup();
+        let _ = writeln!(s, "| {t} | {} | {} |", ids.len(), row(o));
+    }
+    s.push_str(
+        "\n| Anatomy | Arch type | Episodes | Success rate (%) | Procedure time (s) | Path ratio (%) |\n|---|---|---|---|---|---|\n",
+    );
+    for (a, o) in per_target(eps.iter().map(|e| (name(e), e))) {
+        let _ = writeln!(s, "| {a} | {} | {} |", type_label(&a), row(&o));
+    }
+    s
 }
