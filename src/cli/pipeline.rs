@@ -612,7 +612,20 @@ fn reevaluate(run_dir: &Path, env: &Path, episodes: usize) -> anyhow::Result<()>
         })?;
     let env = MtEnv::from_config(cfg)?;
     let t0 = Instant::now();
-    let s = evaluate_heldout(&policy, &env, episodes, 0, false)?;
+    // A run over anatomy sets is re-evaluated on its held-out set (RUN/anatomies/).
+    let cfg_path = run_dir.join(mtnav::train::rundir::CONFIG_TOML);
+    let sets = TrainConfig::load(&cfg_path)?.anatomies;
+    let s = if sets.is_some() {
+        let eval_envs = mtnav::train::anatomies::eval_envs(
+            sets.as_ref(),
+            env,
+            &run_dir.join("anatomies"),
+            &cfg_path,
+        )?;
+        mtnav::train::evaluate_set(&policy, &eval_envs, episodes, 0, false)?
+    } else {
+        evaluate_heldout(&policy, &env, episodes, 0, false)?
+    };
     report::reeval::write(run_dir, best.step, &s)?;
     outln!(
         "[evaluate] {} (best @ {} steps) over {episodes} episodes: success rate {:.1} %, procedure time {}, path ratio {:.1} % ({:.0} s)",

@@ -409,6 +409,30 @@ pub fn run_sets(
     })
 }
 
+/// Only the evaluation environments of a run's sets (e.g. to re-evaluate a policy): the
+/// held-out set, or the training set when there is none; `base` without `[anatomies]`.
+pub fn eval_envs(
+    cfg: Option<&AnatomiesConfig>,
+    base: MtEnv,
+    gen_dir: &Path,
+    config_path: &Path,
+) -> Result<Vec<MtEnv>, TrainError> {
+    let Some(a) = cfg else {
+        return Ok(vec![base]);
+    };
+    let list = if a.heldout.is_empty() {
+        &a.train
+    } else {
+        &a.heldout
+    };
+    let items = parse_set(list).map_err(|msg| TrainError::Config {
+        path: config_path.to_path_buf(),
+        msg,
+    })?;
+    let env_anatomy = base.config().anatomy.clone();
+    build_envs(&base, &resolve(&items, &env_anatomy, gen_dir)?)
+}
+
 /// The training anatomy of the episode reset with `seed`: uniform over `n`, from a stream
 /// independent of the target draw ([`crate::env::draw_target`] uses `seed` itself).
 pub fn draw_anatomy(seed: u64, n: usize) -> usize {
