@@ -331,10 +331,14 @@ fn a_held_out_anatomy_that_is_also_trained_on_is_an_error_before_training() {
 #[test]
 fn csvs_of_older_runs_get_the_anatomy_column_on_resume() {
     let dir = tmp_dir("migrate");
-    let old = |h: &str| h.strip_suffix(",anatomy").unwrap().to_string();
+    let old = |h: &str| {
+        let c: Vec<&str> = h.split(',').filter(|c| *c != "anatomy").collect();
+        c.join(",")
+    };
     let train_old = old(rundir::TRAIN_HEADER);
     let n = train_old.split(',').count();
-    let row = |step: u64| format!("{step}{}", ",0".repeat(n - 1));
+    // The timing columns (last two) are 7 and 8; the anatomy goes before them.
+    let row = |step: u64| format!("{step}{},7,8", ",0".repeat(n - 3));
     std::fs::write(
         dir.join("train.csv"),
         format!("{train_old}\n{}\n{}\n", row(60), row(900)),
@@ -348,7 +352,8 @@ fn csvs_of_older_runs_get_the_anatomy_column_on_resume() {
     .unwrap();
     rundir::truncate_after(&dir, 100, "kcl-mt").unwrap();
     let t = std::fs::read_to_string(dir.join("train.csv")).unwrap();
-    assert_eq!(t, format!("{}\n{},kcl-mt\n", rundir::TRAIN_HEADER, row(60)));
+    let want = format!("60{},kcl-mt,7,8", ",0".repeat(n - 3));
+    assert_eq!(t, format!("{}\n{want}\n", rundir::TRAIN_HEADER));
     let e = std::fs::read_to_string(dir.join("eval_targets.csv")).unwrap();
     assert!(
         e.starts_with(rundir::EVAL_TARGETS_HEADER) && e.ends_with(",0,0,kcl-mt\n"),

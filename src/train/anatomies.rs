@@ -283,7 +283,7 @@ pub fn resolve(
         if !toml.is_file() {
             g.write(&dir).map_err(|e| TrainError::Config {
                 path: dir.clone(),
-                msg: format!("cannot generate {}: {e}", g.id),
+                msg: format!("cannot generate {} (choose other seeds): {e}", g.id),
             })?;
         }
         out.push(toml);
@@ -382,13 +382,18 @@ pub fn run_sets(
     };
     let notes = a.check().map_err(bad)?;
     let env_anatomy = base.config().anatomy.clone();
-    let items = parse_set(&a.train).map_err(bad)?;
-    let train = build_envs(&base, &resolve(&items, &env_anatomy, gen_dir)?)?;
+    // Every anatomy is generated (and checked) before any lumen grid is built.
+    let train_tomls = resolve(&parse_set(&a.train).map_err(bad)?, &env_anatomy, gen_dir)?;
+    let heldout_tomls = if a.heldout.is_empty() {
+        Vec::new()
+    } else {
+        resolve(&parse_set(&a.heldout).map_err(bad)?, &env_anatomy, gen_dir)?
+    };
+    let train = build_envs(&base, &train_tomls)?;
     let eval = if a.heldout.is_empty() {
         train.clone()
     } else {
-        let items = parse_set(&a.heldout).map_err(bad)?;
-        let eval = build_envs(&base, &resolve(&items, &env_anatomy, gen_dir)?)?;
+        let eval = build_envs(&base, &heldout_tomls)?;
         if let Some(e) = eval
             .iter()
             .find(|e| train.iter().any(|t| t.anatomy().id == e.anatomy().id))

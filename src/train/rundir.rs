@@ -40,13 +40,14 @@ pub const EVAL_TARGETS_CSV: &str = "eval_targets.csv";
 pub const CHECKPOINT_JSON: &str = "checkpoint.json";
 pub const CONFIG_TOML: &str = "config.toml";
 
-pub const TRAIN_HEADER: &str = "step,episode,worker,target,return,length,success,path_ratio_pct,updates,q1_loss,q2_loss,policy_loss,alpha_loss,alpha,entropy,q_mean,bc_loss,steps_per_s,wall_s,anatomy";
+pub const TRAIN_HEADER: &str = "step,episode,worker,target,return,length,success,path_ratio_pct,updates,q1_loss,q2_loss,policy_loss,alpha_loss,alpha,entropy,q_mean,bc_loss,anatomy,steps_per_s,wall_s";
 pub const EVAL_HEADER: &str = "eval,step,wall_s,updates,episodes,success_rate_pct,procedure_time_s,path_ratio_pct,mean_return,eval_wall_s,best";
 pub const EVAL_TARGETS_HEADER: &str = "step,episode,target,success,steps,procedure_time_s,path_ratio_pct,return,max_contact_force_n,sim_error,unconverged_substeps,tip_force_mean_n,tip_force_max_n,wall_force_max_n,anatomy";
 pub const TRAJECTORY_HEADER: &str = "episode,target,success,t_s,gw_x,gw_y,gw_z,cath_x,cath_y,cath_z,gw_xp,gw_zp,cath_xp,cath_zp,anatomy";
 
-/// The column `train.csv` and `eval_targets.csv` gained with anatomy sets (issue 18); files of
-/// older runs lack it and get it on `--resume` ([`truncate_after`]).
+/// The column `train.csv` (before the timing columns) and `eval_targets.csv` (last) gained
+/// with anatomy sets (issue 18); files of older runs lack it and get it on `--resume`
+/// ([`truncate_after`]).
 pub const ANATOMY_COLUMN: &str = "anatomy";
 
 /// One `eval_targets.csv` row (no newline) for an evaluation episode at exploration `step`.
@@ -207,9 +208,9 @@ impl Logs {
 
 /// After a kill: drops the CSV rows logged after the checkpoint's step (their first column is
 /// the step), so the resumed run appends without duplicates; deletes later trajectory files.
-/// A `train.csv` / `eval_targets.csv` of an older mtnav (its header is this one's without the
-/// last column, [`ANATOMY_COLUMN`]) gets that column, filled with `anatomy` (the run's one
-/// anatomy: older runs had one).
+/// A `train.csv` / `eval_targets.csv` of an older mtnav (its header is this one's without
+/// [`ANATOMY_COLUMN`]) gets that column, filled with `anatomy` (the run's one anatomy: older
+/// runs had one).
 pub fn truncate_after(run_dir: &Path, step: u64, anatomy: &str) -> Result<(), TrainError> {
     for name in [TRAIN_CSV, EVAL_CSV, EVAL_TARGETS_CSV] {
         let p = run_dir.join(name);
@@ -221,8 +222,14 @@ pub fn truncate_after(run_dir: &Path, step: u64, anatomy: &str) -> Result<(), Tr
             EVAL_TARGETS_CSV => EVAL_TARGETS_HEADER,
             _ => EVAL_HEADER,
         };
-        let old = header.strip_suffix(&format!(",{ANATOMY_COLUMN}"));
-        let migrate = old.is_some() && text.lines().next() == old;
+        let cols: Vec<&str> = header.split(',').collect();
+        let at = cols.iter().position(|c| *c == ANATOMY_COLUMN);
+        let old: Option<String> = at.map(|k| {
+            let mut c = cols.clone();
+            c.remove(k);
+            c.join(",")
+        });
+        let migrate = at.filter(|_| text.lines().next() == old.as_deref());
         let mut out = String::with_capacity(text.len());
         for (i, line) in text.lines().enumerate() {
             let col = if name == EVAL_CSV { 1 } else { 0 };
@@ -233,10 +240,16 @@ pub fn truncate_after(run_dir: &Path, step: u64, anatomy: &str) -> Result<(), Tr
                     .and_then(|s| s.parse::<u64>().ok())
                     .is_some_and(|s| s <= step);
             if keep {
-                out.push_str(line);
-                if migrate {
-                    out.push(',');
-                    out.push_str(if i == 0 { ANATOMY_COLUMN } else { anatomy });
+                match migrate {
+                    Some(k) => {
+                        let mut f: Vec<&str> = line.split(',').collect();
+                        f.insert(
+                            k.min(f.len()),
+                            if i == 0 { ANATOMY_COLUMN } else { anatomy },
+                        );
+                        out.push_str(&f.join(","));
+                    }
+                    None => out.push_str(line),
                 }
                 out.push('\n');
             }

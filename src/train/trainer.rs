@@ -567,7 +567,7 @@ impl Learner {
         let wall = self.wall_s();
         writeln!(
             self.logs.train,
-            "{},{},{},{},{:.5},{},{},{:.2},{},{losses},{sps:.2},{wall:.1},{}",
+            "{},{},{},{},{:.5},{},{},{:.2},{},{losses},{},{sps:.2},{wall:.1}",
             self.step,
             self.episodes,
             ep.worker,
