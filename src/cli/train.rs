@@ -269,18 +269,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             mtnav::train::eval_targets(&env).len(),
             s.wall_s
         )?;
-        outln!("  success rate    {:.1} %", s.success_rate_pct)?;
-        outln!(
-            "  procedure time  {}",
-            s.procedure_time_s
-                .map_or("- (no success)".into(), |p| format!(
-                    "{p:.1} s (mean over successes)"
-                ))
-        )?;
-        outln!(
-            "  path ratio      {:.1} % (mean over all episodes)",
-            s.path_ratio_pct
-        )?;
+        print_metrics(&s)?;
         outln!("  per target (successes / episodes, mean path ratio):")?;
         for t in mtnav::train::eval_targets(&env) {
             let eps: Vec<_> = s.episodes.iter().filter(|e| e.target == t).collect();
@@ -393,18 +382,7 @@ fn eval_set(
         anatomies::describe(&envs),
         s.wall_s
     )?;
-    outln!("  success rate    {:.1} %", s.success_rate_pct)?;
-    outln!(
-        "  procedure time  {}",
-        s.procedure_time_s
-            .map_or("- (no success)".into(), |p| format!(
-                "{p:.1} s (mean over successes)"
-            ))
-    )?;
-    outln!(
-        "  path ratio      {:.1} % (mean over all episodes)",
-        s.path_ratio_pct
-    )?;
+    print_metrics(&s)?;
     for (title, groups) in [("anatomy", &by_anatomy), ("arch type", &by_type)] {
         outln!("  per {title} (episodes, success rate, procedure time, path ratio):")?;
         for g in groups.iter() {
@@ -419,5 +397,22 @@ fn eval_set(
             )?;
         }
     }
+    Ok(())
+}
+
+/// The paper's three metrics of an evaluation, one per line.
+fn print_metrics(s: &mtnav::train::EvalSummary) -> anyhow::Result<()> {
+    outln!("  success rate    {:.1} %", s.success_rate_pct)?;
+    outln!(
+        "  procedure time  {}",
+        s.procedure_time_s
+            .map_or("- (no success)".into(), |p| format!(
+                "{p:.1} s (mean over successes)"
+            ))
+    )?;
+    outln!(
+        "  path ratio      {:.1} % (mean over all episodes)",
+        s.path_ratio_pct
+    )?;
     Ok(())
 }
