@@ -303,6 +303,12 @@ fn a_run_over_anatomy_sets_draws_evaluates_per_anatomy_resumes_and_reports() {
     ] {
         assert!(section.contains(want), "missing `{want}` in:\n{section}");
     }
+    // Fig. 3 is drawn on the report's anatomy (kcl-mt): not from episodes in other anatomies.
+    assert!(
+        md.contains("the best evaluation has no episode to lica:test:0 in kcl-mt")
+            && !out.join("fig3c-dual.svg").exists(),
+        "{md}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -191,7 +191,7 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
                 let mut drawn = false;
                 let mut why = format!("no {}-{} run", key.0, key.1);
                 for r in &g.runs {
-                    match runs::best_trajectory(r, &t.to_string()) {
+                    match runs::best_trajectory(r, &t.to_string(), &anatomy.id) {
                         Ok(Some(tips)) => {
                             let p = fig(&format!("fig3{tag}"));
                             let outcome = if tips.success {
@@ -215,7 +215,10 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
                             break;
                         }
                         Ok(None) => {
-                            why = format!("{}: the best evaluation has no episode to {t}", r.name)
+                            why = format!(
+                                "{}: the best evaluation has no episode to {t} in {}",
+                                r.name, anatomy.id
+                            )
                         }
                         Err(e) => why = e.to_string(),
                     }

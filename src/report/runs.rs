@@ -333,9 +333,14 @@ pub struct TipPaths {
     pub success: bool,
 }
 
-/// The first episode to `target` in the trajectories of the run's best evaluation
-/// (`Ok(None)` if that evaluation has no episode to `target`).
-pub fn best_trajectory(run: &Run, target: &str) -> Result<Option<TipPaths>, ReportError> {
+/// The first episode to `target` in anatomy `anatomy` in the trajectories of the run's best
+/// evaluation (`Ok(None)` if that evaluation has no such episode; files of runs before
+/// anatomy sets name no anatomy and had one).
+pub fn best_trajectory(
+    run: &Run,
+    target: &str,
+    anatomy: &str,
+) -> Result<Option<TipPaths>, ReportError> {
     let path = rundir::trajectory_path(&run.dir, run.best_eval().step);
     if !path.is_file() {
         return Err(ReportError::File {
@@ -355,8 +360,10 @@ pub fn best_trajectory(run: &Run, target: &str) -> Result<Option<TipPaths>, Repo
         catheter: Vec::new(),
         success: false,
     };
+    let with_anatomy = csv.has(rundir::ANATOMY_COLUMN);
     for r in csv.rows() {
-        if r.str("target")? != target {
+        if r.str("target")? != target || (with_anatomy && r.str(rundir::ANATOMY_COLUMN)? != anatomy)
+        {
             continue;
         }
         let e: u64 = r.get("episode")?;
