@@ -369,3 +369,48 @@ fn csvs_of_older_runs_get_the_anatomy_column_on_resume() {
     rundir::Logs::open(&dir).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_threaded_shaped_run_over_a_set_uses_the_irl_networks_as_is_and_says_so() {
+    let dir = tmp_dir("threaded");
+    let models = std::fs::canonicalize("models").unwrap();
+    let extra = format!(
+        "reward = \"shaped\"\nirl_models = \"{}\"\n[anatomies]\ntrain = [\"env\", \"bovine:1\"]\n",
+        models.display()
+    );
+    let p = tiny_config(&dir, 300, &extra);
+    let text = std::fs::read_to_string(&p)
+        .unwrap()
+        .replace("workers = 0", "workers = 1");
+    std::fs::write(&p, text).unwrap();
+    let cfg = TrainConfig::load(&p).unwrap();
+    let run = dir.join("run");
+    let mut notes = Vec::new();
+    train_run(&cfg, &run, false, &mut |e| {
+        if let Event::Note(n) = e {
+            notes.push(n.clone())
+        }
+    })
+    .unwrap();
+    assert!(
+        notes
+            .iter()
+            .any(|n| n.contains("fitted on demonstrations in `kcl-mt`")
+                && n.contains("on the 1 other anatomy they are used as-is")),
+        "{notes:?}"
+    );
+    let train = rows(&run.join("train.csv"));
+    assert!(!train.is_empty());
+    assert!(
+        train
+            .iter()
+            .all(|r| r["worker"] == "0"
+                && ["kcl-mt", "gen-bovine-s1"].contains(&r["anatomy"].as_str())),
+        "{train:?}"
+    );
+    // Without `heldout` the evaluation runs on the training anatomies' held-out targets.
+    let ev = rows(&run.join("eval_targets.csv"));
+    let first: Vec<&str> = ev[..2].iter().map(|r| r["anatomy"].as_str()).collect();
+    assert_eq!(first, ["kcl-mt", "gen-bovine-s1"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}

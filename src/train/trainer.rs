@@ -194,16 +194,25 @@ pub fn train_run(
         for n in &sets.notes {
             observer(&Event::Note(n.clone()));
         }
-        let others = sets
+        let mut others: Vec<&str> = sets
             .train
             .iter()
             .chain(&sets.eval)
-            .filter(|e| e.anatomy().id != env_anatomy)
-            .count();
-        if cfg.reward != super::RewardKind::Dense && others > 0 {
+            .map(|e| e.anatomy().id.as_str())
+            .filter(|id| *id != env_anatomy)
+            .collect();
+        others.sort_unstable();
+        others.dedup();
+        if cfg.reward != super::RewardKind::Dense && !others.is_empty() {
             observer(&Event::Note(format!(
-                "the {} reward's IRL networks were fitted on demonstrations in `{env_anatomy}`: on the {others} other anatomies they are used as-is (their input is the observation, which means other vessels there)",
-                cfg.reward
+                "the {} reward's IRL networks were fitted on demonstrations in `{env_anatomy}`: on the {} other {} they are used as-is (their input is the observation, which means other vessels there)",
+                cfg.reward,
+                others.len(),
+                if others.len() == 1 {
+                    "anatomy"
+                } else {
+                    "anatomies"
+                }
             )));
         }
     }
