@@ -353,7 +353,7 @@ fn csvs_of_older_runs_get_the_anatomy_column_on_resume() {
     let targets_old = old(rundir::EVAL_TARGETS_HEADER);
     std::fs::write(
         dir.join("eval_targets.csv"),
-        format!("{targets_old}\n60,0,lica:test:0,0,60,8.000,4.01,-0.28,0.01,0,0\n"),
+        format!("{targets_old}\n60,0,lica:test:0,0,60,8.000,4.01,-0.28,0.01,0,0,0.01,0.02,0.03\n"),
     )
     .unwrap();
     rundir::truncate_after(&dir, 100, "kcl-mt").unwrap();
@@ -362,7 +362,13 @@ fn csvs_of_older_runs_get_the_anatomy_column_on_resume() {
     assert_eq!(t, format!("{}\n{want}\n", rundir::TRAIN_HEADER));
     let e = std::fs::read_to_string(dir.join("eval_targets.csv")).unwrap();
     assert!(
-        e.starts_with(rundir::EVAL_TARGETS_HEADER) && e.ends_with(",0,0,kcl-mt\n"),
+        e.starts_with(rundir::EVAL_TARGETS_HEADER) && e.ends_with(",0.02,0.03,kcl-mt\n"),
+        "{e}"
+    );
+    let fields = |l: &str| l.split(',').count();
+    assert!(
+        e.lines()
+            .all(|l| fields(l) == fields(rundir::EVAL_TARGETS_HEADER)),
         "{e}"
     );
     // Now the logs open for appending.
