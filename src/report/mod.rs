@@ -191,7 +191,7 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
                 let mut drawn = false;
                 let mut why = format!("no {}-{} run", key.0, key.1);
                 for r in &g.runs {
-                    match runs::best_trajectory(r, &t.to_string()) {
+                    match runs::best_trajectory(r, &t.to_string(), &anatomy.id) {
                         Ok(Some(tips)) => {
                             let p = fig(&format!("fig3{tag}"));
                             let outcome = if tips.success {
@@ -215,7 +215,10 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
                             break;
                         }
                         Ok(None) => {
-                            why = format!("{}: the best evaluation has no episode to {t}", r.name)
+                            why = format!(
+                                "{}: the best evaluation has no episode to {t} in {}",
+                                r.name, anatomy.id
+                            )
                         }
                         Err(e) => why = e.to_string(),
                     }
@@ -372,6 +375,45 @@ fn markdown(
          spacing); whole-wall force: the load along both devices. For scale: 0.15 N mean tip force and a 1.5 N \
          vessel-rupture figure are reported by the paper's 2026 follow-up (TD-MPC2 vs SAC).\n\n",
     );
+
+    let sets: Vec<&Run> = runs
+        .iter()
+        .filter(|r| r.anatomy_sets.is_some() || r.anatomies().len() > 1)
+        .collect();
+    if !sets.is_empty() {
+        s.push_str("## Held-out anatomies\n\n");
+        s.push_str(
+            "Runs trained or evaluated over a set of anatomies (`[anatomies]`, issue 18), at \
+             their best evaluation: success rate, procedure time and path ratio per arch type \
+             (generated anatomies; others by name) and per anatomy. The best evaluation is \
+             chosen on these same episodes, as the paper chooses it on its held-out targets.\n\n",
+        );
+        for r in sets {
+            let spec = |v: &[String]| {
+                if v.is_empty() {
+                    "the training anatomies' held-out targets".to_string()
+                } else {
+                    format!("`{}`", v.join(","))
+                }
+            };
+            let _ = writeln!(
+                s,
+                "### {} (best evaluation at {} steps)\n",
+                r.name,
+                r.best_eval().step
+            );
+            if let Some(a) = &r.anatomy_sets {
+                let _ = writeln!(
+                    s,
+                    "Training set `{}`; evaluated on {}.\n",
+                    a.train.join(","),
+                    spec(&a.heldout)
+                );
+            }
+            s.push_str(&tables::markdown_anatomies(r));
+            s.push('\n');
+        }
+    }
 
     let re: Vec<&Run> = runs.iter().filter(|r| r.reeval.is_some()).collect();
     if !re.is_empty() {
