@@ -9,7 +9,8 @@ use mtnav::rl::SacConfig;
 pub const SAC_CONFIG: &str = "configs/sac.toml";
 
 /// Runs the nn/SAC benchmark and prints its figures (`--json`: one object with keys
-/// `sac_update_us`, `sac_lstm_update_us`, `train_steps_per_second`, `cores`, `lstm_setting`).
+/// `sac_update_us`, `sac_lstm_update_us`, `train_steps_per_second`,
+/// `train_steps_per_second_utd_0_05`, `cores`, `lstm_setting`).
 pub fn run(json: bool) -> anyhow::Result<()> {
     let path = Path::new(SAC_CONFIG);
     let cfg = if path.exists() {
@@ -36,6 +37,10 @@ pub fn run(json: bool) -> anyhow::Result<()> {
         outln!(
             "Pendulum training loop (MLP, UTD 1):      {:>9.0} steps/s",
             r.train_steps_per_second
+        )?;
+        outln!(
+            "Pendulum training loop (MLP, UTD 0.05):   {:>9.0} steps/s (stEVE's 1 update per 20 steps)",
+            r.train_steps_per_second_utd_0_05
         )?;
         outln!("(single thread; machine has {} logical cores)", r.cores)?;
     }

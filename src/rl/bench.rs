@@ -99,6 +99,8 @@ pub struct NnBench {
     /// Whole-loop environment steps per second on Pendulum after heat-up (MLP, 1 update
     /// per step).
     pub train_steps_per_second: f64,
+    /// The same with `update_to_data` = 0.05 (stEVE's one update per 20 steps).
+    pub train_steps_per_second_utd_0_05: f64,
     /// Logical cores of the machine (the benchmark itself uses one).
     pub cores: usize,
     /// Human-readable description of the LSTM setting.
@@ -123,11 +125,17 @@ pub fn run(base: &SacConfig) -> NnBench {
         heatup_steps: 1_000,
         ..mlp.clone()
     };
+    let steve_utd = SacConfig {
+        update_to_data: 0.05,
+        ..train_cfg.clone()
+    };
+    let train_steps_per_second_utd_0_05 = train_steps_per_second(&steve_utd, 20_000);
     let train_steps_per_second = train_steps_per_second(&train_cfg, 2_000);
     NnBench {
         sac_update_us,
         sac_lstm_update_us,
         train_steps_per_second,
+        train_steps_per_second_utd_0_05,
         cores: std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1),
