@@ -5,21 +5,9 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use mtnav::anatomy::{Anatomy, AnatomyConfig, Branch, Vec3};
+use mtnav::anatomy::Vec3;
 use mtnav::lumen::Lumen;
-use mtnav::sim::{Actuation, DeviceConfig, DeviceId, SimConfig, Simulator};
-
-/// A straight tube along +z, `length` mm long, radius `radius` mm, closed at its far end.
-fn closed_tube(length: usize, radius: f64) -> Anatomy {
-    let toml = "id = \"tube\"\ncenterlines = \".\"\n[frame]\nremap = [[1.0,0.0,0.0],[0.0,1.0,0.0],[0.0,0.0,1.0]]\n\
-                [insertion]\npoint_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, 1.0]\n[fluoroscopy]\nrot_z_deg = 0.0\nrot_x_deg = 0.0\n";
-    let cfg = AnatomyConfig::parse(Path::new("tube.toml"), toml).unwrap();
-    let pts: Vec<Vec3> = (0..=length)
-        .map(|k| Vec3::new(0.0, 0.0, k as f64))
-        .collect();
-    let b = Branch::new("tube".into(), pts.clone(), vec![radius; pts.len()]);
-    Anatomy::from_branches(Path::new("tube.toml"), cfg, vec![b]).unwrap()
-}
+use mtnav::sim::{Actuation, DeviceConfig, DeviceId, SimConfig, Simulator, validate};
 
 /// Smallest centre distance between a node and a segment more than `excl` mm away from it
 /// along the device (mm).
@@ -52,7 +40,7 @@ struct Push {
 /// The guidewire pushed `steps` control steps at 40 mm/s into a 60 mm closed tube of
 /// radius 1.5 mm, the catheter held 10 mm in (μ as shipped).
 fn push_into_closed_end(self_contact: bool, steps: usize) -> Push {
-    let a = closed_tube(60, 1.5);
+    let a = validate::tube_anatomy(60, 1.5);
     let gw = DeviceConfig::load(Path::new("configs/devices/guidewire.toml")).unwrap();
     let cath = DeviceConfig::load(Path::new("configs/devices/catheter.toml")).unwrap();
     let cfg = SimConfig {

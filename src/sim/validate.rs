@@ -405,12 +405,20 @@ pub fn buckling_case_with(ei_factor: f64) -> Case {
 
 /// A straight tube along +z from the origin, `radius` mm, 300 mm long, inserted along +z.
 pub fn straight_tube_anatomy(radius: f64) -> crate::anatomy::Anatomy {
+    tube_anatomy(300, radius)
+}
+
+/// A straight tube along +z from the origin, `length_mm` long (closed at its far end, as every
+/// vessel end is), `radius` mm, inserted along +z.
+pub fn tube_anatomy(length_mm: usize, radius: f64) -> crate::anatomy::Anatomy {
     use crate::anatomy::{Anatomy, AnatomyConfig, Branch};
     let toml = "id = \"tube\"\ncenterlines = \".\"\n[frame]\nremap = [[1.0,0.0,0.0],[0.0,1.0,0.0],[0.0,0.0,1.0]]\n\
                 [insertion]\npoint_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, 1.0]\n[fluoroscopy]\nrot_z_deg = 0.0\nrot_x_deg = 0.0\n";
     let path = std::path::Path::new("tube.toml");
     let cfg = AnatomyConfig::parse(path, toml).expect("built-in tube config parses");
-    let pts: Vec<Vec3> = (0..=300).map(|k| Vec3::new(0.0, 0.0, k as f64)).collect();
+    let pts: Vec<Vec3> = (0..=length_mm)
+        .map(|k| Vec3::new(0.0, 0.0, k as f64))
+        .collect();
     let b = Branch::new("tube".into(), pts.clone(), vec![radius; pts.len()]);
     Anatomy::from_branches(path, cfg, vec![b]).expect("built-in tube is a valid anatomy")
 }
