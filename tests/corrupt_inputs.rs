@@ -107,7 +107,16 @@ fn corrupt_inputs_give_errors_naming_the_file_and_never_panic() {
     };
 
     // Demonstrations (MCAP): truncations must fail (a summary is missing), flips may not.
-    let demo = std::fs::read("demos/lica-t00-scripted-20261214T064739Z.mcap").unwrap();
+    // The shipped LICA target-0 demo (its name carries the recording time, so look it up).
+    let demo_path = std::fs::read_dir("demos")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| {
+            let name = p.file_name().unwrap().to_string_lossy();
+            name.starts_with("lica-t00-") && name.ends_with(".mcap")
+        })
+        .expect("demos/ holds a lica-t00-*.mcap");
+    let demo = std::fs::read(demo_path).unwrap();
     add(check(
         &dir,
         "demo.mcap",
