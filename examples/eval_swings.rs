@@ -20,6 +20,9 @@ use std::collections::BTreeMap;
 struct Eval {
     step: u64,
     reached: BTreeMap<String, bool>,
+    /// Per episode: (reached, control steps, substeps not brought to equilibrium), when the
+    /// file has the `unconverged_substeps` column (runs since 2026-12-16).
+    unconverged: Vec<(bool, u64, u64)>,
 }
 
 fn read_run(path: &str) -> Result<Vec<Eval>, String> {
@@ -37,6 +40,7 @@ fn read_run(path: &str) -> Result<Vec<Eval>, String> {
             .ok_or(format!("{path}: no column `{name}`"))
     };
     let (c_step, c_target, c_success) = (col("step")?, col("target")?, col("success")?);
+    let c_unconverged = col("unconverged_substeps").ok().zip(col("steps").ok());
     let mut evals: Vec<Eval> = Vec::new();
     for (i, line) in lines.enumerate() {
         let f: Vec<&str> = line.split(',').collect();
@@ -57,10 +61,21 @@ fn read_run(path: &str) -> Result<Vec<Eval>, String> {
             evals.push(Eval {
                 step,
                 reached: BTreeMap::new(),
+                unconverged: Vec::new(),
             });
         }
+        let int = |c: usize, name: &str| -> Result<u64, String> {
+            at(c)?
+                .parse()
+                .map_err(|_| format!("{path}:{}: `{name}` is not an integer", i + 2))
+        };
+        let unconverged = match c_unconverged {
+            Some((cu, cs)) => Some((reached, int(cs, "steps")?, int(cu, "unconverged_substeps")?)),
+            None => None,
+        };
         let target = at(c_target)?.to_string();
         let eval = evals.last_mut().expect("pushed above");
+        eval.unconverged.extend(unconverged);
         if eval.reached.insert(target.clone(), reached).is_some() {
             return Err(format!(
                 "{path}:{}: target {target} twice in the evaluation at step {step} (expects one episode per target)",
@@ -179,6 +194,20 @@ fn describe(label: &str, evals: &[Eval]) {
         .map(|(b, (f, all))| format!("{b} {f} of {all}"))
         .collect();
     println!("    failures by branch: {}", by_branch.join(", "));
+    // Unconverged substeps per 100 control steps, in reached and in failed episodes.
+    let per_100 = |want: bool| {
+        let (steps, unconv) = evals
+            .iter()
+            .flat_map(|e| &e.unconverged)
+            .filter(|(r, _, _)| *r == want)
+            .fold((0u64, 0u64), |(s, u), (_, es, eu)| (s + es, u + eu));
+        (steps > 0).then(|| 100.0 * unconv as f64 / steps as f64)
+    };
+    if let (Some(ok), Some(failed)) = (per_100(true), per_100(false)) {
+        println!(
+            "    unconverged substeps per 100 control steps: {ok:.2} in reached episodes, {failed:.2} in failed ones"
+        );
+    }
 }
 
 /// P(X = x) for X ~ Binomial(n, p), for x = 0..=n.
