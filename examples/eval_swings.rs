@@ -237,7 +237,7 @@ fn mean_abs_difference(n: usize, p: f64) -> f64 {
 
 fn binomial_noise(n: usize) {
     println!("binomial noise of an {n}-episode success estimate (independent episodes):");
-    for p in [0.5, 0.75, 0.85, 0.95] {
+    for p in [0.5, 0.75, 0.85, 0.95, 0.97, 0.99] {
         let pmf = binomial_pmf(n, p);
         let quantile = |q: f64| {
             let mut acc = 0.0;
@@ -260,8 +260,9 @@ fn binomial_noise(n: usize) {
             }
         }
         let at_least_95: f64 = pmf[(0.95 * n as f64).ceil() as usize..].iter().sum();
+        let below_90: f64 = pmf[..(0.9 * n as f64).ceil() as usize].iter().sum();
         println!(
-            "  true {:.0} %: sd {:.1} points, 95 % of estimates in {:.0}..{:.0} %, two estimates differ by {:.1} points on average and by >= 20 with P {:.2}; P(estimate >= 95 %) {:.3}, P(best of 10 estimates >= 95 %) {:.2}",
+            "  true {:.0} %: sd {:.1} points, 95 % of estimates in {:.0}..{:.0} %, two estimates differ by {:.1} points on average and by >= 20 with P {:.2}; P(estimate >= 95 %) {:.3}, P(best of 10 estimates >= 95 %) {:.2}; P(estimate < 90 %) {:.3}, P(10 estimates all >= 90 %) {:.2}",
             100.0 * p,
             100.0 * (p * (1.0 - p) / n as f64).sqrt(),
             quantile(0.025),
@@ -269,7 +270,9 @@ fn binomial_noise(n: usize) {
             mean_abs_difference(n, p),
             differ,
             at_least_95,
-            1.0 - (1.0 - at_least_95).powi(10)
+            1.0 - (1.0 - at_least_95).powi(10),
+            below_90,
+            (1.0 - below_90).powi(10)
         );
     }
 }
