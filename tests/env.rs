@@ -1,10 +1,12 @@
 //! The navigation environment: observation layout and range, memory, determinism, targets,
 //! the dense reward R1, termination, truncation and error handling.
 
+mod common;
+
 use std::path::Path;
 use std::sync::{Arc, Mutex, OnceLock};
 
-use mtnav::anatomy::{Anatomy, AnatomyConfig, Branch, Split, Vec3};
+use mtnav::anatomy::{Anatomy, Split, Vec3};
 use mtnav::env::{
     ACT_DIM, DenseReward, EnvConfig, EnvError, MtEnv, Reward, RewardContext, TargetRef, Tracking,
     draw_target, list_targets,
@@ -45,15 +47,7 @@ fn kcl(tracking: Tracking) -> MtEnv {
 /// A straight 300 mm tube along +z (radius 3 mm), inserted at the origin, with targets at
 /// arc 30, 86.7, 143.3 and 200 mm (train: 30 and 143.3).
 fn tube_env(max_steps: usize) -> MtEnv {
-    let toml = "id = \"tube\"\ncenterlines = \".\"\n[frame]\nremap = [[1.0,0.0,0.0],[0.0,1.0,0.0],[0.0,0.0,1.0]]\n\
-                [insertion]\npoint_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, 1.0]\n\
-                [fluoroscopy]\nrot_z_deg = 0.0\nrot_x_deg = 0.0\n\
-                [[target_region]]\nname = \"tube\"\nbranch = \"tube\"\narc_start_mm = 30.0\n\
-                arc_end_mm = 200.0\ncount = 4\ntest_every = 2\ntest_offset = 1\n";
-    let cfg = AnatomyConfig::parse(Path::new("tube.toml"), toml).unwrap();
-    let pts: Vec<Vec3> = (0..=300).map(|k| Vec3::new(0.0, 0.0, k as f64)).collect();
-    let b = Branch::new("tube".into(), pts.clone(), vec![3.0; pts.len()]);
-    let a = Anatomy::from_branches(Path::new("tube.toml"), cfg, vec![b]).unwrap();
+    let a = common::tube_with_targets(3.0, 30.0, 200.0);
     let lumen = Arc::new(Lumen::new(&a));
     let env_cfg = EnvConfig {
         max_steps,

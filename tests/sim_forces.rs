@@ -2,10 +2,11 @@
 //! nodes, so they do not depend on the node spacing; the tip-force limit truncates a step;
 //! the reward's force penalty.
 
+mod common;
+
 use std::path::Path;
 use std::sync::Arc;
 
-use mtnav::anatomy::{Anatomy, AnatomyConfig, Branch, Vec3};
 use mtnav::env::{EnvConfig, MtEnv};
 use mtnav::lumen::Lumen;
 use mtnav::rl::Env;
@@ -109,15 +110,7 @@ fn a_tip_force_above_the_limit_is_a_sim_error_and_undoes_the_step() {
 
 /// The snug tube of the cases above as an environment (targets along it), with `force_penalty`.
 fn snug_tube_env(force_penalty: f64) -> MtEnv {
-    let toml = "id = \"tube\"\ncenterlines = \".\"\n[frame]\nremap = [[1.0,0.0,0.0],[0.0,1.0,0.0],[0.0,0.0,1.0]]\n\
-                [insertion]\npoint_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, 1.0]\n\
-                [fluoroscopy]\nrot_z_deg = 0.0\nrot_x_deg = 0.0\n\
-                [[target_region]]\nname = \"tube\"\nbranch = \"tube\"\narc_start_mm = 150.0\n\
-                arc_end_mm = 250.0\ncount = 4\ntest_every = 2\ntest_offset = 1\n";
-    let cfg = AnatomyConfig::parse(Path::new("tube.toml"), toml).unwrap();
-    let pts: Vec<Vec3> = (0..=300).map(|k| Vec3::new(0.0, 0.0, k as f64)).collect();
-    let b = Branch::new("tube".into(), pts.clone(), vec![1.5; pts.len()]);
-    let a = Anatomy::from_branches(Path::new("tube.toml"), cfg, vec![b]).unwrap();
+    let a = common::tube_with_targets(1.5, 150.0, 250.0);
     let lumen = Arc::new(Lumen::new(&a));
     let (gw, cath) = devices();
     let env_cfg = EnvConfig {

@@ -4,6 +4,8 @@
 //! shaped = dense + 0.001 · IRL with a stub IRL reward, irl = the IRL reward); irl / shaped
 //! without models are a clear error; the shipped config loads.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use mtnav::anatomy::Split;
@@ -25,13 +27,7 @@ fn tmp_dir(name: &str) -> PathBuf {
 /// An env config like the shipped one (absolute paths) with a 60-step timeout, and a tiny
 /// training config next to it.
 fn tiny_config(dir: &Path, workers: usize, total: u64) -> TrainConfig {
-    let configs = std::fs::canonicalize("configs").unwrap();
-    let env_toml = format!(
-        "anatomy = \"{0}/anatomy/kcl-mt.toml\"\nguidewire = \"{0}/devices/guidewire.toml\"\n\
-         catheter = \"{0}/devices/catheter.toml\"\nsim = \"{0}/sim.toml\"\nmax_steps = 60\n",
-        configs.display()
-    );
-    std::fs::write(dir.join("env.toml"), env_toml).unwrap();
+    common::write_short_env(dir);
     let train_toml = format!(
         "env = \"env.toml\"\nworkers = {workers}\ncheckpoint_every = 150\ntracking = \"dual\"\n\
          [sac]\ntotal_steps = {total}\nheatup_steps = 100\neval_every = 200\neval_episodes = 2\n\

@@ -5,6 +5,8 @@
 //! and the report gives per-arch-type and per-anatomy tables; CSVs of older runs get the
 //! anatomy column on resume. Runs are tiny (60-step episodes, a few hundred steps).
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use mtnav::anatomy::{Anatomy, Split};
@@ -22,13 +24,7 @@ fn tmp_dir(name: &str) -> PathBuf {
 
 /// A 60-step env config (absolute paths) and a tiny training config with `extra` appended.
 fn tiny_config(dir: &Path, total: u64, extra: &str) -> PathBuf {
-    let configs = std::fs::canonicalize("configs").unwrap();
-    let env_toml = format!(
-        "anatomy = \"{0}/anatomy/kcl-mt.toml\"\nguidewire = \"{0}/devices/guidewire.toml\"\n\
-         catheter = \"{0}/devices/catheter.toml\"\nsim = \"{0}/sim.toml\"\nmax_steps = 60\n",
-        configs.display()
-    );
-    std::fs::write(dir.join("env.toml"), env_toml).unwrap();
+    common::write_short_env(dir);
     let train_toml = format!(
         "env = \"env.toml\"\nworkers = 0\ncheckpoint_every = 150\ntracking = \"dual\"\n{extra}\n\
          [sac]\ntotal_steps = {total}\nheatup_steps = 100\neval_every = 200\neval_episodes = 4\n\

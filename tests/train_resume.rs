@@ -3,6 +3,8 @@
 //! (seed, step) at every checkpoint, so the resumed run makes the same updates as one that
 //! was never stopped (same CSV rows, bit-identical final weights).
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -21,13 +23,7 @@ fn tmp_dir(name: &str) -> PathBuf {
 /// A tiny run on kcl-mt (60-step episodes, small LSTM SAC, 2 expert episodes with behaviour
 /// cloning), checkpoints every 120 steps.
 fn write_config(dir: &Path) -> PathBuf {
-    let configs = std::fs::canonicalize("configs").unwrap();
-    let env_toml = format!(
-        "anatomy = \"{0}/anatomy/kcl-mt.toml\"\nguidewire = \"{0}/devices/guidewire.toml\"\n\
-         catheter = \"{0}/devices/catheter.toml\"\nsim = \"{0}/sim.toml\"\nmax_steps = 60\n",
-        configs.display()
-    );
-    std::fs::write(dir.join("env.toml"), env_toml).unwrap();
+    common::write_short_env(dir);
     let train_toml = "env = \"env.toml\"\nworkers = 0\ncheckpoint_every = 120\n\
          tracking = \"dual\"\neval_threads = 1\n[expert]\nepisodes = 2\n\
          [sac]\ntotal_steps = 720\nheatup_steps = 100\neval_every = 240\neval_episodes = 2\n\

@@ -178,25 +178,21 @@ impl EnvConfig {
                 "must be at least 1",
             ));
         }
-        if !(self.tracking_spacing_mm.is_finite() && self.tracking_spacing_mm >= 0.0) {
-            return Err(EnvError::field(
-                path,
-                "tracking_spacing_mm",
-                format!(
-                    "must be a non-negative number, found {}",
-                    self.tracking_spacing_mm
-                ),
-            ));
-        }
-        if !(self.force_penalty.is_finite() && self.force_penalty >= 0.0) {
-            return Err(EnvError::field(
-                path,
+        for (field, value, unit) in [
+            ("tracking_spacing_mm", self.tracking_spacing_mm, ""),
+            (
                 "force_penalty",
-                format!(
-                    "must be a non-negative number (reward per N of tip force), found {}",
-                    self.force_penalty
-                ),
-            ));
+                self.force_penalty,
+                " (reward per N of tip force)",
+            ),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(EnvError::field(
+                    path,
+                    field,
+                    format!("must be a non-negative number{unit}, found {value}"),
+                ));
+            }
         }
         Ok(())
     }

@@ -345,28 +345,25 @@ fn markdown(
         "Fig. 4: a success rate, b path ratio during training for the dense, IRL and shaped rewards.",
     );
 
-    // Configurations outside the paper's tables.
+    // Every configuration that ran (sorted by name); those outside the paper's tables.
+    let mut ran: Vec<(RewardKind, Tracking)> =
+        runs.iter().map(|r| (r.reward, r.tracking)).collect();
+    ran.sort_by_key(|k| (k.0.to_string(), k.1.to_string()));
+    ran.dedup();
     let known: Vec<(RewardKind, Tracking)> = TABLE1.iter().chain(&TABLE2).copied().collect();
-    let mut others: Vec<(RewardKind, Tracking)> = runs
+    let others: Vec<Group> = ran
         .iter()
-        .map(|r| (r.reward, r.tracking))
         .filter(|k| !known.contains(k))
+        .map(|&k| Group::of(k, runs))
         .collect();
-    others.sort_by_key(|k| (k.0.to_string(), k.1.to_string()));
-    others.dedup();
     if !others.is_empty() {
         s.push_str("## Other configurations\n\n");
-        let g: Vec<Group> = others.iter().map(|&k| Group::of(k, runs)).collect();
-        s.push_str(&markdown_table(&g, false));
+        s.push_str(&markdown_table(&others, false));
         s.push('\n');
     }
 
     // Safety: wall forces of every configuration that ran.
-    let mut keys: Vec<(RewardKind, Tracking)> =
-        runs.iter().map(|r| (r.reward, r.tracking)).collect();
-    keys.sort_by_key(|k| (k.0.to_string(), k.1.to_string()));
-    keys.dedup();
-    let g: Vec<Group> = keys.iter().map(|&k| Group::of(k, runs)).collect();
+    let g: Vec<Group> = ran.iter().map(|&k| Group::of(k, runs)).collect();
     s.push_str("## Safety: wall forces at the best evaluation\n\n");
     s.push_str(&tables::markdown_forces(&g));
     s.push_str(

@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 
 use super::paper::{self, PaperRow};
-use super::runs::{Episode, Run};
+use super::runs::{Episode, EpisodeForces, Run};
 use super::stats::{MeanCi, TTest, format_p, mean_ci, paired_t_test};
 use crate::env::Tracking;
 use crate::train::RewardKind;
@@ -260,10 +260,8 @@ pub fn markdown_forces(groups: &[Group]) -> String {
             s.push_str(&format!("| {name} | {} | not recorded | | |\n", eps.len()));
             continue;
         }
-        let max = |v: &dyn Fn(&crate::report::runs::EpisodeForces) -> f64| {
-            f.iter().map(v).fold(0.0, f64::max)
-        };
         let missing = eps.len() - f.len();
+        let max = |v: fn(&EpisodeForces) -> f64| f.iter().map(v).fold(0.0, f64::max);
         s.push_str(&format!(
             "| {name} | {}{} | {:.3} | {:.3} | {:.3} |\n",
             f.len(),
@@ -273,8 +271,8 @@ pub fn markdown_forces(groups: &[Group]) -> String {
                 String::new()
             },
             f.iter().map(|x| x.tip_mean_n).sum::<f64>() / f.len() as f64,
-            max(&|x| x.tip_max_n),
-            max(&|x| x.wall_max_n)
+            max(|x| x.tip_max_n),
+            max(|x| x.wall_max_n)
         ));
     }
     s

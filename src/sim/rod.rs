@@ -233,6 +233,10 @@ pub struct Workspace {
     /// over (dof offset, 3-vector) entries; they couple nodes far apart along the rod, off
     /// the band, and enter the Newton step through the Woodbury identity.
     self_rows: Vec<[(Option<usize>, Vec3); 3]>,
+    /// Broad-phase buffers of [`Rod::list_pairs`]: arc coordinate per node, and per block of
+    /// nodes its first node, end, sphere centre and radius.
+    arc: Vec<f64>,
+    blocks: Vec<(usize, usize, Vec3, f64)>,
     /// Normal contact force per node at the solution (N).
     pub normal_force: Vec<f64>,
 }
@@ -256,6 +260,8 @@ impl Default for Workspace {
             pairs: Vec::new(),
             pairs_at: Vec::new(),
             self_rows: Vec::new(),
+            arc: Vec::new(),
+            blocks: Vec::new(),
             normal_force: Vec::new(),
         }
     }
@@ -487,7 +493,8 @@ impl Rod {
         if n < 4 {
             return;
         }
-        let mut arc = Vec::with_capacity(n);
+        let mut arc = std::mem::take(&mut ws.arc);
+        arc.clear();
         arc.push(0.0);
         for h in &self.rest_len {
             arc.push(arc.last().copied().unwrap_or(0.0) + h);
@@ -498,15 +505,15 @@ impl Rod {
         // b·B .. (b+1)·B and the segments starting there (so its sphere includes the node
         // after it).
         const B: usize = 8;
-        let blocks: Vec<(usize, usize, Vec3, f64)> = (0..n.div_ceil(B))
-            .map(|b| {
-                let (lo, hi) = (b * B, ((b + 1) * B).min(n));
-                let pts = &self.x[lo..(hi + 1).min(n)];
-                let c = pts.iter().sum::<Vec3>() / pts.len() as f64;
-                let r = pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
-                (lo, hi, c, r)
-            })
-            .collect();
+        let mut blocks = std::mem::take(&mut ws.blocks);
+        blocks.clear();
+        blocks.extend((0..n.div_ceil(B)).map(|b| {
+            let (lo, hi) = (b * B, ((b + 1) * B).min(n));
+            let pts = &self.x[lo..(hi + 1).min(n)];
+            let c = pts.iter().sum::<Vec3>() / pts.len() as f64;
+            let r = pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
+            (lo, hi, c, r)
+        }));
         for &(ilo, ihi, ic, ir) in &blocks {
             for &(klo, khi, kc, kr) in &blocks {
                 if (ic - kc).norm() > ir + kr + reach_max {
@@ -536,6 +543,8 @@ impl Rod {
                 }
             }
         }
+        ws.arc = arc;
+        ws.blocks = blocks;
     }
 
     /// Finds the static equilibrium from the current positions (warm start).
