@@ -34,6 +34,7 @@ fn device(name: &str, od: f64) -> serde_json::Value {
         length_mm: 1500.0,
         tip_radius_mm: 4.0,
         tip_angle_rad: 1.2,
+        poisson_ratio: 0.33,
     })
 }
 

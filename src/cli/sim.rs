@@ -144,12 +144,18 @@ pub fn bench_navigation(
                 "split_substeps": splits, "max_wall_force_n": end_force, "nodes_mean": mean_nodes,
                 "sim_errors": errors, "tip_force_mean_n": tip_sum / steps.max(1) as f64,
                 "tip_force_max_n": tip_max, "total_wall_force_max_n": wall_max,
+                "torsion": env.sim().config().torsion,
             }))?
         )?;
     } else {
         outln!(
-            "sim bench (navigation): the scripted expert to the {} held-out targets, {tracking} tracking, 1 thread ({cores} cores, {})",
+            "sim bench (navigation): the scripted expert to the {} held-out targets, {tracking} tracking, torsion {}, 1 thread ({cores} cores, {})",
             targets.len(),
+            if env.sim().config().torsion {
+                "on"
+            } else {
+                "off"
+            },
             cpu_model()
         )?;
         outln!("  {sps:.0} control steps/s ({steps} steps in {secs:.2} s)")?;

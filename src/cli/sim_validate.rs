@@ -1,4 +1,4 @@
-//! `mtnav sim validate`: validation table (beam theory, then the devices in a straight tube).
+//! `mtnav sim validate`: validation table (beam theory, the devices in a straight tube, torsion).
 
 use std::path::Path;
 
@@ -21,6 +21,7 @@ pub fn run(json: bool, guidewire: &Path, catheter: &Path) -> anyhow::Result<()> 
     let cath = DeviceConfig::load(catheter)?;
     let mut cases = validate::beam_cases();
     cases.extend(validate::device_cases(&gw, &cath));
+    cases.extend(validate::torsion_cases(&gw, &cath));
     if json {
         outln!("{}", serde_json::to_string_pretty(&cases)?)?;
         return Ok(());

@@ -19,6 +19,14 @@ pub struct DeviceConfig {
     pub tip_radius_mm: f64,
     /// Total turning angle of the shaped tip (rad); the curved part is radius × angle long.
     pub tip_angle_rad: f64,
+    /// Poisson ratio ν of the material, for the shear modulus G = E / (2(1 + ν)) of the
+    /// torsional stiffness (nitinol ≈ 0.33, polymer catheter shafts ≈ 0.4).
+    #[serde(default = "default_poisson")]
+    pub poisson_ratio: f64,
+}
+
+fn default_poisson() -> f64 {
+    0.33
 }
 
 /// A device or simulator config could not be used.
@@ -79,7 +87,22 @@ impl DeviceConfig {
                 message: "`tip_angle_rad` must be a non-negative number".into(),
             });
         }
+        if !(cfg.poisson_ratio.is_finite() && (0.0..0.5).contains(&cfg.poisson_ratio)) {
+            return Err(DeviceError::Invalid {
+                path: name,
+                message: format!(
+                    "`poisson_ratio` must be in [0, 0.5), found {}",
+                    cfg.poisson_ratio
+                ),
+            });
+        }
         Ok(cfg)
+    }
+
+    /// Torsional stiffness GJ (N·mm²) of the round section: G = E / (2(1 + ν)) and
+    /// J = 2I, so GJ = EI / (1 + ν).
+    pub fn torsional_stiffness(&self) -> f64 {
+        self.bending_stiffness() / (1.0 + self.poisson_ratio)
     }
 
     /// Bending stiffness EI (N·mm²) of the annular cross-section: E π (D⁴ − d⁴) / 64.

@@ -18,9 +18,14 @@
 //!   tangent by the inserted length, then relaxed to equilibrium. Friction acts on each
 //!   node's material displacement: the outermost device's material at `s` came from
 //!   `s − ΔL` on the previous centreline, so sliding against the wall costs μ·F_n.
-//! - **Torsion** is assumed rigid (torque transmitted fully, as for torque-able wires): the
-//!   tip's bending plane is the parallel-transported (Bishop) frame from the insertion point,
-//!   rotated by θ. Friction torque is not modelled.
+//! - **Torsion** ([`torsion`]): each device's bending plane at every node is its material
+//!   angle φ about the centreline, measured from the parallel-transported (Bishop) frame
+//!   carried from the insertion point, where φ = θ (the proximal rotation). Along the device
+//!   φ follows from torsional equilibrium: the twist stiffness GJ, the torque of the shaped
+//!   tip pressed out of its rest plane, and Coulomb friction torque from the wall. Each
+//!   substep alternates the twist solve and the position solve until the positions are in
+//!   equilibrium with the twist computed at them. `torsion = false` gives the rigid model
+//!   (φ = θ everywhere).
 //! - **Contact**: every node with the lumen wall (penalty, [`crate::lumen`]), with Coulomb
 //!   friction; the per-node normal force (N) is kept for safety metrics.
 //! - Numerical trouble never panics: [`Simulator::step`] returns a [`SimError`].
@@ -28,6 +33,7 @@
 pub mod band;
 pub mod device;
 pub mod rod;
+pub mod torsion;
 pub mod validate;
 
 use std::path::Path;
@@ -40,6 +46,7 @@ use crate::lumen::Lumen;
 
 pub use device::{DeviceConfig, DeviceError};
 use rod::{Contact, Loads, Rod, SolveError, SolverParams, Workspace};
+use torsion::{TwistNode, TwistParams, TwistProblem, TwistWorkspace};
 
 /// Simulator settings (`configs/sim.toml`). Units: mm, s, rad, N.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -90,6 +97,18 @@ pub struct SimConfig {
     /// back, a loop), with their outer radii and the wall's penalty law.
     #[serde(default = "default_true")]
     pub self_contact: bool,
+    /// Torsional compliance with friction torque ([`torsion`]); false (the default) = torque
+    /// reaches the tip at once (the rigid model the shipped demos, models and runs use).
+    #[serde(default)]
+    pub torsion: bool,
+    /// Spacing of the twist nodes along the devices' straight bodies (mm; every node of a
+    /// shaped tip is one), see [`torsion`].
+    #[serde(default = "default_twist_spacing")]
+    pub twist_spacing_mm: f64,
+}
+
+fn default_twist_spacing() -> f64 {
+    10.0
 }
 
 fn default_true() -> bool {
@@ -141,6 +160,8 @@ impl Default for SimConfig {
             tip_force_length_mm: default_tip_force_length(),
             tip_force_limit_n: default_tip_force_limit(),
             self_contact: true,
+            torsion: false,
+            twist_spacing_mm: default_twist_spacing(),
         }
     }
 }
@@ -167,6 +188,7 @@ impl SimConfig {
             ("node_spacing_mm", cfg.node_spacing_mm, true),
             ("tip_force_length_mm", cfg.tip_force_length_mm, true),
             ("tip_force_limit_n", cfg.tip_force_limit_n, true),
+            ("twist_spacing_mm", cfg.twist_spacing_mm, true),
         ];
         for (field, v, strict) in reals {
             let ok = v.is_finite() && if strict { v > 0.0 } else { v >= 0.0 };
@@ -269,8 +291,9 @@ pub struct StepStats {
     pub max_normal_force: f64,
 }
 
-/// A simulator state to return to: inserted lengths, rotations, arc coordinates, nodes.
-type Saved = ([f64; 2], [f64; 2], Vec<f64>, Vec<Vec3>);
+/// A simulator state to return to: inserted lengths, rotations, arc coordinates, nodes,
+/// material angles.
+type Saved = ([f64; 2], [f64; 2], Vec<f64>, Vec<Vec3>, Vec<[f64; 2]>);
 
 /// Length of the ghost edge outside the body that clamps the tangent (mm).
 const GHOST_MM: f64 = 2.0;
@@ -290,6 +313,12 @@ pub struct Simulator {
     rod: Rod,
     ws: Workspace,
     params: SolverParams,
+    /// Material angle of each device at each node (rad, see [`torsion`]).
+    twist: Vec<[f64; 2]>,
+    /// Geometry of the nodes from the insertion on, for the twist solve.
+    twist_nodes: Vec<TwistNode>,
+    twist_grid: TwistGrid,
+    twist_ws: TwistWorkspace,
     normal_force: Vec<f64>,
     forces: ContactForces,
     time: f64,
@@ -335,6 +364,10 @@ impl Simulator {
             rod: Rod::default(),
             ws: Workspace::default(),
             params,
+            twist: Vec::new(),
+            twist_nodes: Vec::new(),
+            twist_grid: TwistGrid::default(),
+            twist_ws: TwistWorkspace::default(),
             normal_force: Vec::new(),
             forces: ContactForces::default(),
             time: 0.0,
@@ -360,12 +393,14 @@ impl Simulator {
             .iter()
             .map(|&s| self.insertion + self.direction * s)
             .collect();
+        self.twist = vec![[0.0; 2]; self.s.len()];
         self.update_material();
         let slip_ref = self.rod.x.clone();
         let mut params = self.params;
         params.max_iterations = 50;
+        let lumen = Arc::clone(&self.lumen);
         let contact = Contact {
-            lumen: &self.lumen,
+            lumen: &lumen,
             stiffness: self.cfg.contact_stiffness_n_per_mm,
             friction: 0.0,
             slip_epsilon: 0.01,
@@ -373,13 +408,8 @@ impl Simulator {
             blend: self.cfg.wall_blend_mm,
             self_contact: self.cfg.self_contact,
         };
-        let _ = self.rod.solve(
-            &Loads::default(),
-            Some(&contact),
-            &slip_ref,
-            &params,
-            &mut self.ws,
-        );
+        let previous = self.twist.clone();
+        let _ = self.relax(&contact, &slip_ref, &params, &previous);
         self.normal_force = self.ws.normal_force.clone();
         self.forces = self.measure_forces(&self.normal_force);
     }
@@ -442,6 +472,7 @@ impl Simulator {
             self.rotation,
             self.s.clone(),
             self.rod.x.clone(),
+            self.twist.clone(),
         )
     }
 
@@ -449,6 +480,7 @@ impl Simulator {
         (self.inserted, self.rotation) = (saved.0, saved.1);
         self.s.clone_from(&saved.2);
         self.rod.x.clone_from(&saved.3);
+        self.twist.clone_from(&saved.4);
         self.update_material();
     }
 
@@ -496,6 +528,8 @@ impl Simulator {
     ) -> Result<rod::SolveReport, SimError> {
         let old_s = std::mem::take(&mut self.s);
         let old_x = std::mem::take(&mut self.rod.x);
+        let old_twist = std::mem::take(&mut self.twist);
+        let old_rotation = self.rotation;
         let mut moved = [0.0; 2];
         for i in 0..2 {
             let l = (self.inserted[i] + v[i] * dt).clamp(0.0, self.devices[i].length_mm);
@@ -531,6 +565,31 @@ impl Simulator {
                 *x += shift;
             }
         }
+        // Material angles carried with each device's material (it slid by its insertion
+        // change; material that was outside the body had the proximal angle), then turned by
+        // the proximal rotation as a start for the twist solve.
+        let torsion = self.cfg.torsion;
+        let previous: Vec<[f64; 2]> = self
+            .s
+            .iter()
+            .filter(|_| torsion)
+            .map(|&s| {
+                [0, 1].map(|i| {
+                    let from = s - moved[i];
+                    if from <= 0.0 || old_twist.len() != old_s.len() {
+                        old_rotation[i]
+                    } else {
+                        interpolate_scalar(&old_s, |k| old_twist[k][i], from)
+                    }
+                })
+            })
+            .collect();
+        if torsion {
+            self.twist = previous
+                .iter()
+                .map(|p| [0, 1].map(|i| p[i] + self.rotation[i] - old_rotation[i]))
+                .collect();
+        }
         self.update_material();
         // Material position of each node at the previous substep (for friction): the
         // outermost device present there slid by its own insertion change.
@@ -542,8 +601,9 @@ impl Simulator {
                 interpolate(&old_s, &old_x, s - moved[outer], p, d)
             })
             .collect();
+        let lumen = Arc::clone(&self.lumen);
         let contact = Contact {
-            lumen: &self.lumen,
+            lumen: &lumen,
             stiffness: self.cfg.contact_stiffness_n_per_mm,
             friction: self.cfg.friction,
             slip_epsilon: 0.01,
@@ -551,15 +611,9 @@ impl Simulator {
             blend: self.cfg.wall_blend_mm,
             self_contact: self.cfg.self_contact,
         };
+        let params = self.params;
         let report = self
-            .rod
-            .solve(
-                &Loads::default(),
-                Some(&contact),
-                &slip_ref,
-                &self.params,
-                &mut self.ws,
-            )
+            .relax(&contact, &slip_ref, &params, &previous)
             .map_err(|source| SimError::Solve {
                 substep: index,
                 source,
@@ -578,6 +632,69 @@ impl Simulator {
             });
         }
         Ok(report)
+    }
+
+    /// Relaxes to equilibrium. With torsion the devices' material angles are solved at
+    /// every iterate of the position solve ([`torsion`], friction torque from the iterate's
+    /// wall forces and the angles `previous` of the last substep), so the end state balances
+    /// forces and torques together; without, one position solve at the current rest
+    /// curvature.
+    fn relax(
+        &mut self,
+        contact: &Contact,
+        slip_ref: &[Vec3],
+        params: &SolverParams,
+        previous: &[[f64; 2]],
+    ) -> Result<rod::SolveReport, SolveError> {
+        let loads = Loads::default();
+        if !self.cfg.torsion {
+            return self
+                .rod
+                .solve(&loads, Some(contact), slip_ref, params, &mut self.ws);
+        }
+        let Simulator {
+            rod,
+            ws,
+            twist,
+            twist_nodes,
+            twist_ws,
+            twist_grid,
+            s,
+            devices,
+            inserted,
+            rotation,
+            direction,
+            ..
+        } = self;
+        let mut coupling = TwistCoupling {
+            s,
+            inserted: *inserted,
+            devices,
+            direction: *direction,
+            rotation: *rotation,
+            previous,
+            friction: contact.friction,
+            grid: twist_grid,
+            twist,
+            nodes: twist_nodes,
+            ws: twist_ws,
+            grid_nodes: Vec::new(),
+            contacts: Vec::new(),
+            trial: Vec::new(),
+            trial_nodes: Vec::new(),
+            trial_grid_nodes: Vec::new(),
+            trial_contacts: Vec::new(),
+            phi: Vec::new(),
+            modes_y: Vec::new(),
+        };
+        rod.solve_with(
+            &loads,
+            Some(contact),
+            slip_ref,
+            params,
+            ws,
+            Some(&mut coupling),
+        )
     }
 
     /// Node arc coordinates for the current inserted lengths (ascending, ghost first).
@@ -628,61 +745,49 @@ impl Simulator {
         if r > 0.0 { r } else { rad[0].min(rad[1]) }
     }
 
-    /// Rest lengths, stiffness, radius and rest curvature of every node for the current
-    /// sampling, inserted lengths and rotations.
+    /// Rest lengths, stiffness, radius, the twist solve's node geometry and the rest
+    /// curvature of every node for the current sampling, positions, inserted lengths and
+    /// material angles.
     fn update_material(&mut self) {
         let n = self.s.len();
         let ei = [
             self.devices[0].bending_stiffness(),
             self.devices[1].bending_stiffness(),
         ];
+        if !self.cfg.torsion || self.twist.len() != n {
+            self.twist = vec![self.rotation; n];
+        }
         self.rod.fixed = 2;
         self.rod.rest_len = self.s.windows(2).map(|w| w[1] - w[0]).collect();
         self.rod.bend_stiffness.clear();
         self.rod.radius.clear();
-        self.rod.rest_kappa.clear();
-        let x = &self.rod.x;
-        // Bishop frame: reference direction transported along the edges from the base.
-        let mut u = any_perpendicular(&self.direction);
-        let mut prev_t = self.direction;
         for j in 0..n {
-            let present = [0, 1].map(|i| self.s[j] <= self.inserted[i] + 1e-9);
-            let stiff: f64 = (0..2).filter(|&i| present[i]).map(|i| ei[i]).sum();
-            self.rod
-                .bend_stiffness
-                .push(if stiff > 0.0 { stiff } else { ei[0].min(ei[1]) });
+            let stiff: f64 = (0..2)
+                .filter(|&i| self.s[j] <= self.inserted[i] + 1e-9)
+                .map(|i| ei[i])
+                .sum();
+            let stiff = if stiff > 0.0 { stiff } else { ei[0].min(ei[1]) };
+            self.rod.bend_stiffness.push(stiff);
             self.rod.radius.push(self.contact_radius(self.s[j]));
-            if j == 0 || j + 1 >= n {
-                self.rod.rest_kappa.push(Vec3::zeros());
-                continue;
-            }
-            let t0 = (x[j] - x[j - 1]).normalize();
-            let t1 = (x[j + 1] - x[j]).normalize();
-            let t = (t0 + t1).try_normalize(1e-12).unwrap_or(t1);
-            u = transport(&u, &prev_t, &t);
-            prev_t = t;
-            let v = t.cross(&u);
-            // Stiffness-weighted rest curvature vector (1/mm) in the normal plane.
-            let mut kvec = Vec3::zeros();
-            for i in 0..2 {
-                if present[i] {
-                    let k = self.devices[i].rest_curvature(self.inserted[i] - self.s[j]);
-                    if k > 0.0 {
-                        let (c, sn) = (self.rotation[i].cos(), self.rotation[i].sin());
-                        kvec += (u * c + v * sn) * (k * ei[i]);
-                    }
-                }
-            }
-            kvec /= stiff.max(1e-12);
-            let voronoi = self.rod.voronoi(j);
-            let phi = voronoi * kvec.norm();
-            let kb = if phi > 0.0 {
-                t.cross(&kvec).normalize() * (2.0 * (0.5 * phi).tan())
-            } else {
-                Vec3::zeros()
-            };
-            self.rod.rest_kappa.push(kb);
         }
+        if self.cfg.torsion {
+            self.twist_grid = TwistGrid::new(
+                &self.s,
+                self.inserted,
+                &self.devices,
+                self.cfg.twist_spacing_mm,
+            );
+        }
+        twist_frames(
+            &self.s,
+            &self.rod.x,
+            &self.rod,
+            self.inserted,
+            &self.devices,
+            self.direction,
+            &mut self.twist_nodes,
+        );
+        rest_curvature(&self.twist_nodes, &self.twist, &mut self.rod.rest_kappa);
     }
 
     // ---- read-out ----
@@ -703,6 +808,18 @@ impl Simulator {
     /// Proximal rotation of a device (rad).
     pub fn rotation(&self, d: DeviceId) -> f64 {
         self.rotation[d.index()]
+    }
+
+    /// Material angle of a device's bending plane at its tip (rad, from the Bishop frame
+    /// carried from the insertion point; equal to [`Self::rotation`] without torsion).
+    pub fn tip_angle(&self, d: DeviceId) -> f64 {
+        let i = d.index();
+        let l = self.inserted[i];
+        let k = self
+            .s
+            .partition_point(|&s| s <= l + 1e-9)
+            .clamp(1, self.s.len());
+        self.twist.get(k - 1).map_or(self.rotation[i], |p| p[i])
     }
 
     /// Simulated time since reset (s).
@@ -898,6 +1015,309 @@ fn interpolate(arcs: &[f64], x: &[Vec3], s: f64, insertion: Vec3, direction: Vec
     let (a, b) = (arcs[k - 1], arcs[k]);
     let t = if b > a { (s - a) / (b - a) } else { 0.0 };
     x[k - 1] * (1.0 - t) + x[k] * t
+}
+
+/// The devices' twist as the hidden variables of the position solve ([`rod::RestShape`]):
+/// at given positions the twist problem of [`torsion`] is solved on the twist nodes from the
+/// accepted angles, and the angles of the other nodes interpolated.
+struct TwistCoupling<'a> {
+    s: &'a [f64],
+    inserted: [f64; 2],
+    devices: &'a [DeviceConfig; 2],
+    direction: Vec3,
+    rotation: [f64; 2],
+    /// Angles of the last substep at every node (friction reference).
+    previous: &'a [[f64; 2]],
+    friction: f64,
+    grid: &'a TwistGrid,
+    /// Accepted angles (every node) and node geometry (every node from the insertion on);
+    /// the twist nodes' geometry and contacts of the accepted state.
+    twist: &'a mut Vec<[f64; 2]>,
+    nodes: &'a mut Vec<TwistNode>,
+    ws: &'a mut TwistWorkspace,
+    grid_nodes: Vec<TwistNode>,
+    contacts: Vec<torsion::FrictionContact>,
+    /// The same for the last relax's trial, and its angles on the twist nodes.
+    trial: Vec<[f64; 2]>,
+    trial_nodes: Vec<TwistNode>,
+    trial_grid_nodes: Vec<TwistNode>,
+    trial_contacts: Vec<torsion::FrictionContact>,
+    phi: Vec<[f64; 2]>,
+    modes_y: Vec<[Vec3; 2]>,
+}
+
+impl TwistCoupling<'_> {
+    fn problem<'p>(
+        &'p self,
+        nodes: &'p [TwistNode],
+        contacts: &'p [torsion::FrictionContact],
+    ) -> TwistProblem<'p> {
+        TwistProblem {
+            nodes,
+            edge_len: &self.grid.edge_len,
+            contacts,
+            torsional_stiffness: [
+                self.devices[0].torsional_stiffness(),
+                self.devices[1].torsional_stiffness(),
+            ],
+            proximal: self.rotation,
+            friction: self.friction,
+            slip_epsilon: 0.01,
+            tip_torque: [0.0; 2],
+        }
+    }
+}
+
+impl rod::RestShape for TwistCoupling<'_> {
+    fn relax(
+        &mut self,
+        rod: &Rod,
+        x: &[Vec3],
+        wall: &[f64],
+        rest_kappa: &mut Vec<Vec3>,
+    ) -> (f64, bool) {
+        let mut nodes = std::mem::take(&mut self.trial_nodes);
+        twist_frames(
+            self.s,
+            x,
+            rod,
+            self.inserted,
+            self.devices,
+            self.direction,
+            &mut nodes,
+        );
+        let mut gnodes = std::mem::take(&mut self.trial_grid_nodes);
+        gnodes.clear();
+        gnodes.extend(self.grid.nodes.iter().map(|&j| nodes[j - 1]));
+        let mut contacts = std::mem::take(&mut self.trial_contacts);
+        contacts.clear();
+        for j in 2..self.s.len() {
+            if wall[j] > 0.0 {
+                let (node, weight) = self.grid.map[j];
+                let device = if nodes[j - 1].present[1] { 1 } else { 0 };
+                contacts.push(torsion::FrictionContact {
+                    node,
+                    weight,
+                    device,
+                    radius: rod.radius[j],
+                    force: wall[j],
+                    previous: self.previous[j][device],
+                });
+            }
+        }
+        let mut phi = std::mem::take(&mut self.phi);
+        phi.clear();
+        phi.extend(self.grid.nodes.iter().map(|&j| self.twist[j]));
+        let mut ws = std::mem::take(self.ws);
+        let problem = self.problem(&gnodes, &contacts);
+        let report = problem.solve(&mut phi, &TwistParams::default(), &mut ws);
+        let energy = problem.twist_energy(&phi);
+        *self.ws = ws;
+        let mut trial = std::mem::take(&mut self.trial);
+        self.grid.interpolate(&phi, self.rotation, &mut trial);
+        rest_curvature(&nodes, &trial, rest_kappa);
+        self.trial = trial;
+        self.trial_nodes = nodes;
+        self.trial_grid_nodes = gnodes;
+        self.trial_contacts = contacts;
+        self.phi = phi;
+        (energy, report.converged)
+    }
+
+    fn accept(&mut self) {
+        std::mem::swap(self.twist, &mut self.trial);
+        std::mem::swap(self.nodes, &mut self.trial_nodes);
+        std::mem::swap(&mut self.grid_nodes, &mut self.trial_grid_nodes);
+        std::mem::swap(&mut self.contacts, &mut self.trial_contacts);
+    }
+
+    fn modes(&mut self, _rod: &Rod, out: &mut rod::SoftModes) {
+        let phi: Vec<[f64; 2]> = self.grid.nodes.iter().map(|&j| self.twist[j]).collect();
+        let mut ws = std::mem::take(self.ws);
+        let mut y = std::mem::take(&mut self.modes_y);
+        let problem = self.problem(&self.grid_nodes, &self.contacts);
+        out.y.clear();
+        out.y.resize(self.s.len(), [Vec3::zeros(); 2]);
+        let mut grid_modes = rod::SoftModes {
+            y: std::mem::take(&mut y),
+            ..rod::SoftModes::default()
+        };
+        problem.soft_modes(&phi, &mut ws, &mut grid_modes);
+        // soft_modes indexes its y by twist node + 1; the rod by node.
+        for (k, &j) in self.grid.nodes.iter().enumerate() {
+            out.y[j] = grid_modes.y[k + 1];
+        }
+        out.stiffness = grid_modes.stiffness;
+        out.active = grid_modes.active;
+        self.modes_y = grid_modes.y;
+        *self.ws = ws;
+    }
+}
+
+/// The twist nodes of the current sampling ([`torsion`]): which nodes carry an angle, the
+/// edge lengths between them and, for every node, the twist node before it and the
+/// interpolation weight of the next one.
+#[derive(Debug, Clone, Default)]
+struct TwistGrid {
+    /// Node index of each twist node (the first is the insertion, node 1).
+    nodes: Vec<usize>,
+    edge_len: Vec<f64>,
+    map: Vec<(usize, f64)>,
+}
+
+impl TwistGrid {
+    /// Twist nodes for arc coordinates `s`: the insertion, every node of a shaped tip and its
+    /// neighbours, each device's distal node, and along the bodies nodes `spacing` mm apart.
+    fn new(s: &[f64], inserted: [f64; 2], devices: &[DeviceConfig; 2], spacing: f64) -> Self {
+        let n = s.len();
+        let curved = |j: usize| {
+            j < n
+                && (0..2).any(|i| {
+                    s[j] <= inserted[i] + 1e-9
+                        && devices[i].rest_curvature(inserted[i] - s[j]) > 0.0
+                })
+        };
+        let distal = |j: usize| {
+            (0..2).any(|i| {
+                s[j] <= inserted[i] + 1e-9 && (j + 1 >= n || s[j + 1] > inserted[i] + 1e-9)
+            })
+        };
+        let mut grid = TwistGrid::default();
+        if n < 2 {
+            return grid;
+        }
+        grid.nodes.push(1);
+        for j in 2..n {
+            let last = *grid.nodes.last().expect("insertion node");
+            if curved(j)
+                || curved(j - 1)
+                || curved(j + 1)
+                || distal(j)
+                || s[j] - s[last] >= spacing - 1e-9
+            {
+                grid.nodes.push(j);
+                grid.edge_len.push(s[j] - s[last]);
+            }
+        }
+        grid.map = vec![(0, 0.0); n];
+        let mut k = 0;
+        for j in 1..n {
+            while k + 1 < grid.nodes.len() && grid.nodes[k + 1] <= j {
+                k += 1;
+            }
+            let a = grid.nodes[k];
+            grid.map[j] = if a == j || k + 1 == grid.nodes.len() {
+                (k, 0.0)
+            } else {
+                let b = grid.nodes[k + 1];
+                (k, (s[j] - s[a]) / (s[b] - s[a]))
+            };
+        }
+        grid
+    }
+
+    /// Angles at every node from those of the twist nodes `phi` (ghost node: `rotation`).
+    fn interpolate(&self, phi: &[[f64; 2]], rotation: [f64; 2], out: &mut Vec<[f64; 2]>) {
+        out.clear();
+        out.push(rotation);
+        out.extend(self.map[1..].iter().map(|&(k, t)| {
+            if t > 0.0 {
+                [0, 1].map(|i| phi[k][i] + t * (phi[k + 1][i] - phi[k][i]))
+            } else {
+                phi[k]
+            }
+        }));
+    }
+}
+
+/// The twist solve's geometry of nodes 1.. (from the insertion point) of `rod` at arc
+/// coordinates `s` at positions `x`: presence of the devices, Bishop frame (reference direction transported
+/// along the centreline from the insertion), current curvature, bending weight and each
+/// device's share of the rest curvature.
+fn twist_frames(
+    s: &[f64],
+    x: &[Vec3],
+    rod: &Rod,
+    inserted: [f64; 2],
+    devices: &[DeviceConfig; 2],
+    direction: Vec3,
+    out: &mut Vec<TwistNode>,
+) {
+    let n = s.len();
+    let ei = [
+        devices[0].bending_stiffness(),
+        devices[1].bending_stiffness(),
+    ];
+    out.clear();
+    let mut u = any_perpendicular(&direction);
+    let mut prev_t = direction;
+    for j in 1..n {
+        let present = [0, 1].map(|i| s[j] <= inserted[i] + 1e-9);
+        let interior = j + 1 < n;
+        let t0 = (x[j] - x[j - 1]).normalize();
+        let t1 = if interior {
+            (x[j + 1] - x[j]).normalize()
+        } else {
+            t0
+        };
+        let t = (t0 + t1).try_normalize(1e-12).unwrap_or(t1);
+        u = transport(&u, &prev_t, &t);
+        prev_t = t;
+        let mut node = TwistNode {
+            present,
+            t,
+            u,
+            v: t.cross(&u),
+            ..TwistNode::default()
+        };
+        // Endpoints carry no bending (the rod's energy has none there).
+        if interior {
+            let (a, b) = (x[j] - x[j - 1], x[j + 1] - x[j]);
+            node.kb = a.cross(&b) * (2.0 / (a.norm() * b.norm() + a.dot(&b)));
+            node.voronoi = rod.voronoi(j);
+            let stiff = rod.bend_stiffness[j];
+            node.bend_weight = stiff / node.voronoi;
+            node.stiffness = stiff;
+            for i in 0..2 {
+                if present[i] {
+                    node.kappa_ei[i] = devices[i].rest_curvature(inserted[i] - s[j]) * ei[i];
+                }
+            }
+        }
+        out.push(node);
+    }
+}
+
+/// Rest curvature binormal of every node (ghost first, zero) from the devices' material
+/// angles `twist` in the frames `nodes` of nodes 1.. .
+fn rest_curvature(nodes: &[TwistNode], twist: &[[f64; 2]], out: &mut Vec<Vec3>) {
+    out.clear();
+    out.push(Vec3::zeros());
+    out.extend(
+        nodes
+            .iter()
+            .zip(&twist[1..])
+            .map(|(node, phi)| torsion::rest_binormal(node, *phi).0),
+    );
+}
+
+/// Value at arc coordinate `s` of a per-node quantity `value(k)` sampled at `arcs`: linear
+/// between nodes, the end values beyond them.
+fn interpolate_scalar(arcs: &[f64], value: impl Fn(usize) -> f64, s: f64) -> f64 {
+    let n = arcs.len();
+    if n == 0 {
+        return 0.0;
+    }
+    if s <= arcs[0] {
+        return value(0);
+    }
+    if s >= arcs[n - 1] {
+        return value(n - 1);
+    }
+    let k = arcs.partition_point(|&a| a <= s).clamp(1, n - 1);
+    let (a, b) = (arcs[k - 1], arcs[k]);
+    let t = if b > a { (s - a) / (b - a) } else { 0.0 };
+    value(k - 1) * (1.0 - t) + value(k) * t
 }
 
 fn any_perpendicular(u: &Vec3) -> Vec3 {

@@ -101,6 +101,44 @@ pub struct SelfPair {
 /// when a node has moved half of it.
 pub const SELF_MARGIN_MM: f64 = 2.0;
 
+/// Variables the rest curvature depends on that the position solve eliminates: at given
+/// positions they take their minimum-energy values (the devices' twist, see
+/// [`super::torsion`]), so the solve minimises the reduced energy E(x, φ*(x)).
+pub trait RestShape {
+    /// At positions `x` (wall normal forces `wall`, N per node) minimises the hidden energy
+    /// from the accepted state into a trial state and writes the rest curvature binormal
+    /// there into `rest_kappa`. Returns the hidden energy (N·mm, without the bending term,
+    /// which the rod's energy holds) and whether the minimisation converged.
+    fn relax(
+        &mut self,
+        rod: &Rod,
+        x: &[Vec3],
+        wall: &[f64],
+        rest_kappa: &mut Vec<Vec3>,
+    ) -> (f64, bool);
+    /// Makes the last [`Self::relax`] the accepted state.
+    fn accept(&mut self);
+    /// The accepted state's soft modes for the Newton matrix, see [`SoftModes`].
+    fn modes(&mut self, rod: &Rod, out: &mut SoftModes);
+}
+
+/// Up to two soft modes v of the hidden variables (the response of each device's twist to a
+/// unit torque on its shaped tip) and how they couple with the positions. The reduced
+/// Newton matrix is H_xx − B S⁻¹ Bᵀ with B = H_xφ V and S = Vᵀ H_φφ V: the Schur complement
+/// of the joint matrix with H_φφ⁻¹ approximated on these modes (never below the true one,
+/// so the matrix stays positive semi-definite). Without it the positions see the tip's
+/// bending plane as fixed, and turning it — which only the long, soft twist of the device
+/// resists — takes many short steps.
+#[derive(Debug, Clone, Default)]
+pub struct SoftModes {
+    /// Per node and mode, w D v: B's column is Σ_j J_jᵀ y_j with J_j the Jacobian of node j's
+    /// curvature binormal (N·mm).
+    pub y: Vec<[Vec3; 2]>,
+    /// S = Vᵀ H_φφ V (N·mm).
+    pub stiffness: [[f64; 2]; 2],
+    pub active: [bool; 2],
+}
+
 /// Closest point of segment a–b to x: (parameter t ∈ [0, 1], vector from the point to x).
 #[inline]
 fn point_segment(x: &Vec3, a: &Vec3, b: &Vec3) -> (f64, Vec3) {
@@ -237,6 +275,11 @@ pub struct Workspace {
     /// nodes its first node, end, sphere centre and radius.
     arc: Vec<f64>,
     blocks: Vec<(usize, usize, Vec3, f64)>,
+    /// Rest curvature of a trial (with a [`RestShape`]), the soft modes and their dense
+    /// columns B (dof × 2).
+    rest_trial: Vec<Vec3>,
+    modes: SoftModes,
+    mode_cols: Vec<f64>,
     /// Normal contact force per node at the solution (N).
     pub normal_force: Vec<f64>,
 }
@@ -262,6 +305,9 @@ impl Default for Workspace {
             self_rows: Vec::new(),
             arc: Vec::new(),
             blocks: Vec::new(),
+            rest_trial: Vec::new(),
+            modes: SoftModes::default(),
+            mode_cols: Vec::new(),
             normal_force: Vec::new(),
         }
     }
@@ -303,7 +349,7 @@ fn end_angle(e: &Vec3, m: &EndMoment) -> (f64, Vec3) {
 /// static slip ε (mm), y beyond; C² at ε, so the friction potential μ λ f0(|u_T|) with lagged
 /// λ has a continuous Hessian.
 #[inline]
-fn slip_f0(y: f64, eps: f64) -> f64 {
+pub(crate) fn slip_f0(y: f64, eps: f64) -> f64 {
     if y >= eps {
         y
     } else {
@@ -313,7 +359,7 @@ fn slip_f0(y: f64, eps: f64) -> f64 {
 
 /// f0′(y) / y (finite at 0) and f0″(y): the friction force is μ λ f0′(y) along the slip.
 #[inline]
-fn slip_f1(y: f64, eps: f64) -> (f64, f64) {
+pub(crate) fn slip_f1(y: f64, eps: f64) -> (f64, f64) {
     if y >= eps {
         (1.0 / y, 0.0)
     } else {
@@ -324,42 +370,70 @@ fn slip_f1(y: f64, eps: f64) -> (f64, f64) {
     }
 }
 
-/// `ws.step` ← (A + U Uᵀ)⁻¹ `ws.step`, with A the factored band matrix in `ws.factor` and
-/// U the self-contact columns `ws.self_rows` (Woodbury: A⁻¹b − A⁻¹U (I + UᵀA⁻¹U)⁻¹ UᵀA⁻¹b;
-/// one band solve per pressed pair plus a small dense solve).
+/// `ws.step` ← (A + U Uᵀ − B S⁻¹ Bᵀ)⁻¹ `ws.step`, with A the factored band matrix in
+/// `ws.factor`, U the self-contact columns `ws.self_rows` and B, S the soft modes'
+/// coupling (`ws.mode_cols`, [`SoftModes`]). Woodbury with C = [U B], E = diag(I, −S⁻¹):
+/// A⁻¹b − A⁻¹C (E⁻¹ + CᵀA⁻¹C)⁻¹ CᵀA⁻¹b; one band solve per column plus a small dense solve.
 fn newton_step(ws: &mut Workspace) {
     ws.factor.solve_in_place(&mut ws.step);
-    let m = ws.self_rows.len();
+    let dof = ws.step.len();
+    let modes: Vec<usize> = (0..2).filter(|&m| ws.modes.active[m]).collect();
+    let (ms, mm) = (ws.self_rows.len(), modes.len());
+    let m = ms + mm;
     if m == 0 {
         return;
     }
-    let dof = ws.step.len();
-    let dot = |row: &[(Option<usize>, Vec3); 3], v: &[f64]| -> f64 {
+    let sparse_dot = |row: &[(Option<usize>, Vec3); 3], v: &[f64]| -> f64 {
         row.iter()
             .filter_map(|(o, u)| o.map(|o| u.x * v[o] + u.y * v[o + 1] + u.z * v[o + 2]))
             .sum()
     };
-    // W = A⁻¹U, column by column.
+    let dense = |c: usize| &ws.mode_cols[modes[c] * dof..(modes[c] + 1) * dof];
+    let col_dot = |r: usize, v: &[f64]| -> f64 {
+        if r < ms {
+            sparse_dot(&ws.self_rows[r], v)
+        } else {
+            dense(r - ms).iter().zip(v).map(|(a, b)| a * b).sum()
+        }
+    };
+    // W = A⁻¹C, column by column.
     let mut w = vec![0.0; dof * m];
-    for (c, row) in ws.self_rows.iter().enumerate() {
+    for c in 0..m {
         let col = &mut w[c * dof..(c + 1) * dof];
-        for (o, u) in row {
-            if let Some(o) = *o {
-                col[o] += u.x;
-                col[o + 1] += u.y;
-                col[o + 2] += u.z;
+        if c < ms {
+            for (o, u) in &ws.self_rows[c] {
+                if let Some(o) = *o {
+                    col[o] += u.x;
+                    col[o + 1] += u.y;
+                    col[o + 2] += u.z;
+                }
             }
+        } else {
+            col.copy_from_slice(dense(c - ms));
         }
         ws.factor.solve_in_place(col);
     }
-    let s = nalgebra::DMatrix::from_fn(m, m, |r, c| {
-        dot(&ws.self_rows[r], &w[c * dof..(c + 1) * dof]) + if r == c { 1.0 } else { 0.0 }
+    let k = nalgebra::DMatrix::from_fn(m, m, |r, c| {
+        let e_inv = match (r < ms, c < ms) {
+            (true, true) => (r == c) as u8 as f64,
+            (false, false) => -ws.modes.stiffness[modes[r - ms]][modes[c - ms]],
+            _ => 0.0,
+        };
+        col_dot(r, &w[c * dof..(c + 1) * dof]) + e_inv
     });
-    let rhs = nalgebra::DVector::from_fn(m, |r, _| dot(&ws.self_rows[r], &ws.step));
-    let Some(ch) = s.cholesky() else {
+    let rhs = nalgebra::DVector::from_fn(m, |r, _| col_dot(r, &ws.step));
+    // Positive definite with self-contact columns only; indefinite with soft modes.
+    let y = if mm == 0 {
+        k.cholesky().map(|ch| ch.solve(&rhs))
+    } else {
+        k.lu().solve(&rhs)
+    };
+    let Some(y) = y else {
         return;
     };
-    let y = ch.solve(&rhs);
+    if !y.iter().all(|v| v.is_finite()) {
+        return;
+    }
     for (c, yc) in y.iter().enumerate() {
         let col = &w[c * dof..(c + 1) * dof];
         for (v, wc) in ws.step.iter_mut().zip(col) {
@@ -395,6 +469,7 @@ impl Rod {
     fn energy(
         &self,
         x: &[Vec3],
+        rest_kappa: &[Vec3],
         loads: &Loads,
         contact: Option<&Contact>,
         slip_ref: &[Vec3],
@@ -413,7 +488,7 @@ impl Rod {
             let b = x[j + 1] - x[j];
             let kb = a.cross(&b) * (2.0 / (a.norm() * b.norm() + a.dot(&b)));
             e += 0.5 * self.bend_stiffness[j] / self.voronoi(j)
-                * (kb - self.rest_kappa[j]).norm_squared();
+                * (kb - rest_kappa[j]).norm_squared();
         }
         tq.clear();
         tq.resize(n, None);
@@ -551,7 +626,6 @@ impl Rod {
     ///
     /// `slip_ref` holds each node's material position at the previous substep (for friction);
     /// it is ignored without contact. Per-node normal forces end up in `ws.normal_force`.
-    #[allow(clippy::needless_range_loop)] // parallel per-node arrays
     pub fn solve(
         &mut self,
         loads: &Loads,
@@ -559,6 +633,25 @@ impl Rod {
         slip_ref: &[Vec3],
         params: &SolverParams,
         ws: &mut Workspace,
+    ) -> Result<SolveReport, SolveError> {
+        self.solve_with(loads, contact, slip_ref, params, ws, None)
+    }
+
+    /// [`Self::solve`] with a rest curvature that depends on hidden variables minimised at
+    /// every iterate and trial ([`RestShape`]: the devices' twist). The positions' gradient
+    /// at that minimum is the reduced energy's gradient (envelope theorem), the line search
+    /// runs on the reduced energy and the Newton matrix carries the hidden soft modes
+    /// ([`SoftModes`]), so the converged state balances forces and torques together. A solve
+    /// whose hidden minimisation did not converge at the last iterate is not converged.
+    #[allow(clippy::needless_range_loop)] // parallel per-node arrays
+    pub fn solve_with(
+        &mut self,
+        loads: &Loads,
+        contact: Option<&Contact>,
+        slip_ref: &[Vec3],
+        params: &SolverParams,
+        ws: &mut Workspace,
+        mut shape: Option<&mut dyn RestShape>,
     ) -> Result<SolveReport, SolveError> {
         let n = self.x.len();
         let nf = n.saturating_sub(self.fixed);
@@ -592,6 +685,10 @@ impl Rod {
         // and whether that trial's wall queries hold for it.
         let mut base_prev: Option<f64> = None;
         let mut tq_valid = false;
+        let mut rest_ok = true;
+        // The hidden energy of the current iterate (0 without a RestShape).
+        let mut hidden = 0.0;
+        ws.modes.active = [false; 2];
         for it in 0..params.max_iterations {
             if let Some(c) = contact.filter(|c| c.self_contact) {
                 let moved = self
@@ -635,6 +732,23 @@ impl Rod {
                     }
                 }
             }
+            if let Some(sh) = shape.as_mut() {
+                // Hidden variables at the start; later iterates keep those of their accepted
+                // trial (relaxed with the previous iterate's wall forces, the same once the
+                // positions have settled).
+                if it == 0 {
+                    let mut rk = std::mem::take(&mut ws.rest_trial);
+                    (hidden, rest_ok) = sh.relax(self, &self.x, &ws.normal_force, &mut rk);
+                    sh.accept();
+                    std::mem::swap(&mut self.rest_kappa, &mut rk);
+                    ws.rest_trial = rk;
+                }
+                let mut modes = std::mem::take(&mut ws.modes);
+                sh.modes(self, &mut modes);
+                ws.modes = modes;
+                // The current iterate's energy changes with the rest curvature.
+                base_prev = None;
+            }
             self.assemble(loads, contact, slip_ref, params, ws);
             residual = (0..nf)
                 .map(|k| {
@@ -644,7 +758,7 @@ impl Rod {
             if !residual.is_finite() {
                 return Err(SolveError::NonFinite { iteration: it });
             }
-            if residual < params.force_tolerance {
+            if residual < params.force_tolerance && rest_ok {
                 return Ok(SolveReport {
                     iterations: it,
                     residual_force: residual,
@@ -654,16 +768,25 @@ impl Rod {
             tq_valid = false;
             // The energy at the current iterate: the accepted trial's, with the new friction
             // weights.
-            let e0 = match base_prev {
-                Some(b) => b + self.friction_energy(&self.x, contact, slip_ref, ws),
-                None => {
-                    let mut tq = std::mem::take(&mut ws.tq);
-                    let (b, f) =
-                        self.energy(&self.x, loads, contact, slip_ref, ws, params, &mut tq);
-                    ws.tq = tq;
-                    b + f
-                }
-            };
+            let e0 = hidden
+                + match base_prev {
+                    Some(b) => b + self.friction_energy(&self.x, contact, slip_ref, ws),
+                    None => {
+                        let mut tq = std::mem::take(&mut ws.tq);
+                        let (b, f) = self.energy(
+                            &self.x,
+                            &self.rest_kappa,
+                            loads,
+                            contact,
+                            slip_ref,
+                            ws,
+                            params,
+                            &mut tq,
+                        );
+                        ws.tq = tq;
+                        b + f
+                    }
+                };
             ws.diag.clear();
             ws.diag.extend((0..dof).map(|i| ws.h.diagonal(i)));
             let mut accepted = false;
@@ -704,12 +827,27 @@ impl Rod {
                 }
                 self.fill_trial(ws, nf, scale);
                 let mut tq = std::mem::take(&mut ws.tq);
-                let (b1, f1) =
-                    self.energy(&ws.trial, loads, contact, slip_ref, ws, params, &mut tq);
+                let mut rk = std::mem::take(&mut ws.rest_trial);
+                let (hidden1, ok1) = match shape.as_mut() {
+                    Some(sh) => sh.relax(self, &ws.trial, &ws.normal_force, &mut rk),
+                    None => {
+                        rk.clone_from(&self.rest_kappa);
+                        (0.0, true)
+                    }
+                };
+                let (b1, f1) = self.energy(
+                    &ws.trial, &rk, loads, contact, slip_ref, ws, params, &mut tq,
+                );
                 ws.tq = tq;
-                let e1 = b1 + f1;
+                ws.rest_trial = rk;
+                let e1 = b1 + f1 + hidden1;
                 if e1.is_finite() && e1 <= e0 + 1e-12 * e0.abs() {
                     std::mem::swap(&mut self.x, &mut ws.trial);
+                    if let Some(sh) = shape.as_mut() {
+                        sh.accept();
+                        std::mem::swap(&mut self.rest_kappa, &mut ws.rest_trial);
+                        (hidden, rest_ok) = (hidden1, ok1);
+                    }
                     base_prev = Some(b1);
                     tq_valid = true;
                     lambda = (lambda / 3.0).max(1e-9);
@@ -723,7 +861,7 @@ impl Rod {
                 return Ok(SolveReport {
                     iterations: it,
                     residual_force: residual,
-                    converged: residual < params.force_tolerance,
+                    converged: residual < params.force_tolerance && rest_ok,
                 });
             }
         }
@@ -764,6 +902,10 @@ impl Rod {
         let f = self.fixed;
         let nf = n - f;
         ws.h.reset(3 * nf);
+        ws.mode_cols.clear();
+        if ws.modes.active.iter().any(|&a| a) {
+            ws.mode_cols.resize(2 * 3 * nf, 0.0);
+        }
         ws.self_rows.clear();
         ws.g.clear();
         ws.g.resize(3 * nf, 0.0);
@@ -825,6 +967,22 @@ impl Rod {
             add_h(h, j, j, &(aa - ab - ba + bb));
             add_h(h, j + 1, j, &(ba - bb));
             add_h(h, j + 1, j + 1, &bb);
+            for m in 0..2 {
+                if !ws.modes.active[m] {
+                    continue;
+                }
+                // B's column: Σ_j J_jᵀ y_j, J_j = (−da, da − db, db) over nodes j−1, j, j+1.
+                let y = ws.modes.y[j][m];
+                let (ya, yb) = (da.tr_mul(&y), db.tr_mul(&y));
+                let col = &mut ws.mode_cols[m * 3 * nf..(m + 1) * 3 * nf];
+                for (node, v) in [(j - 1, -ya), (j, ya - yb), (j + 1, yb)] {
+                    if let Some(o) = off(node) {
+                        col[o] += v.x;
+                        col[o + 1] += v.y;
+                        col[o + 2] += v.z;
+                    }
+                }
+            }
         }
         // Contact and friction.
         if let Some(c) = contact {

@@ -434,15 +434,22 @@ pub fn frictionless_converged() -> super::SimConfig {
 }
 
 fn tube_sim(radius: f64, gw: &super::DeviceConfig, cath: &super::DeviceConfig) -> super::Simulator {
-    let a = straight_tube_anatomy(radius);
-    let lumen = std::sync::Arc::new(crate::lumen::Lumen::new(&a));
-    super::Simulator::new(
-        &a,
-        lumen,
-        gw.clone(),
-        cath.clone(),
+    sim_in(
+        &straight_tube_anatomy(radius),
+        gw,
+        cath,
         frictionless_converged(),
     )
+}
+
+fn sim_in(
+    a: &crate::anatomy::Anatomy,
+    gw: &super::DeviceConfig,
+    cath: &super::DeviceConfig,
+    cfg: super::SimConfig,
+) -> super::Simulator {
+    let lumen = std::sync::Arc::new(crate::lumen::Lumen::new(a));
+    super::Simulator::new(a, lumen, gw.clone(), cath.clone(), cfg)
 }
 
 /// Straight 3 mm tube, μ = 0: guidewire tip advance over 80 mm of commanded insertion (after
@@ -483,10 +490,21 @@ pub fn tube_advance_case(gw: &super::DeviceConfig, cath: &super::DeviceConfig) -
 /// rotation. The catheter is straight here: its shaped tip would bias the wire's exit toward
 /// the catheter's own bending plane by a few degrees (a real, 2θ-periodic effect).
 pub fn tube_rotation_case(gw: &super::DeviceConfig, cath: &super::DeviceConfig) -> Case {
+    tube_rotation_case_with(gw, cath, frictionless_converged(), 0)
+}
+
+/// [`tube_rotation_case`] with settings `cfg`, measured after `settle` more steps at rest.
+pub fn tube_rotation_case_with(
+    gw: &super::DeviceConfig,
+    cath: &super::DeviceConfig,
+    cfg: super::SimConfig,
+    settle: usize,
+) -> Case {
     use super::{Actuation, DeviceId};
     let mut straight = cath.clone();
     straight.tip_angle_rad = 0.0;
-    let mut sim = tube_sim(1.5, gw, &straight);
+    let torsion = cfg.torsion;
+    let mut sim = sim_in(&straight_tube_anatomy(1.5), gw, &straight, cfg);
     let push = Actuation {
         translation_mm_s: 40.0,
         rotation_rad_s: 0.0,
@@ -502,6 +520,7 @@ pub fn tube_rotation_case(gw: &super::DeviceConfig, cath: &super::DeviceConfig) 
         rotation_rad_s: std::f64::consts::FRAC_PI_2 * sim.config().control_hz / 5.0,
     };
     ok &= (0..5).all(|_| sim.step([turn, Actuation::default()]).is_ok());
+    ok &= (0..settle).all(|_| sim.step([Actuation::default(); 2]).is_ok());
     let mut delta = (azimuth(&sim) - before).to_degrees();
     while delta > 180.0 {
         delta -= 360.0;
@@ -510,8 +529,16 @@ pub fn tube_rotation_case(gw: &super::DeviceConfig, cath: &super::DeviceConfig) 
         delta += 360.0;
     }
     Case {
-        name: "straight tube μ=0: tip rotation (deg)".into(),
-        inputs: "r=1.5 mm tube, proximal rotation 90° over 5 steps".into(),
+        name: if torsion {
+            "torsion, straight tube μ=0: tip rotation (deg)".into()
+        } else {
+            "straight tube μ=0: tip rotation (deg)".into()
+        },
+        inputs: if settle > 0 {
+            format!("r=1.5 mm tube, proximal 90° over 5 steps, {settle} steps at rest")
+        } else {
+            "r=1.5 mm tube, proximal rotation 90° over 5 steps".into()
+        },
         reference: 90.0,
         simulated: if ok { delta.abs() } else { f64::NAN },
         // The issue's bound is 2° absolute: 2/90 of the reference.
@@ -522,4 +549,205 @@ pub fn tube_rotation_case(gw: &super::DeviceConfig, cath: &super::DeviceConfig) 
 /// The device-level cases (straight tube advance and rotation).
 pub fn device_cases(gw: &super::DeviceConfig, cath: &super::DeviceConfig) -> Vec<Case> {
     vec![tube_advance_case(gw, cath), tube_rotation_case(gw, cath)]
+}
+
+// ---- torsion ([`super::torsion`]) ----
+
+/// Simulator settings for the torsion cases: converged solves, torsion on, friction `mu`.
+pub fn torsion_config(mu: f64) -> super::SimConfig {
+    super::SimConfig {
+        torsion: true,
+        friction: mu,
+        ..frictionless_converged()
+    }
+}
+
+/// A 2 mm tube along +z for 100 mm, then a 90° bend of radius 30 mm toward +x, then 100 mm
+/// straight along +x (closed at its end), inserted along +z.
+pub fn bent_tube_anatomy() -> crate::anatomy::Anatomy {
+    use crate::anatomy::{Anatomy, AnatomyConfig, Branch};
+    let toml = "id = \"bent-tube\"\ncenterlines = \".\"\n[frame]\nremap = [[1.0,0.0,0.0],[0.0,1.0,0.0],[0.0,0.0,1.0]]\n\
+                [insertion]\npoint_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, 1.0]\n[fluoroscopy]\nrot_z_deg = 0.0\nrot_x_deg = 0.0\n";
+    let path = std::path::Path::new("bent-tube.toml");
+    let cfg = AnatomyConfig::parse(path, toml).expect("built-in tube config parses");
+    let r = 30.0;
+    let mut pts: Vec<Vec3> = (0..100).map(|k| Vec3::new(0.0, 0.0, k as f64)).collect();
+    for k in 0..=47 {
+        let a = (k as f64 / 47.0) * 0.5 * PI;
+        pts.push(Vec3::new(r * (1.0 - a.cos()), 0.0, 100.0 + r * a.sin()));
+    }
+    pts.extend((1..=100).map(|k| Vec3::new(r + k as f64, 0.0, 100.0 + r)));
+    let b = Branch::new("tube".into(), pts.clone(), vec![2.0; pts.len()]);
+    Anatomy::from_branches(path, cfg, vec![b]).expect("built-in bent tube is a valid anatomy")
+}
+
+/// What the guidewire's tip did while its proximal end turned in the bent tube.
+#[derive(Debug, Clone, Copy)]
+pub struct TurnResponse {
+    /// Largest lag θ − φ_tip of the tip's material angle behind the proximal angle (deg).
+    pub max_lag_deg: f64,
+    /// The lag when the proximal rotation stops, and after `hold` steps at rest (deg).
+    pub end_lag_deg: f64,
+    pub rest_lag_deg: f64,
+    /// Steps after the rotation started before the tip had turned 10°.
+    pub delay_steps: usize,
+    /// Largest turn of the tip in one control step (deg; the proximal end turns 24°): the
+    /// whip when the wound-up twist releases.
+    pub max_tip_step_deg: f64,
+    /// The tip's turn over the last full proximal turn, over 360°.
+    pub rate_ratio: f64,
+    /// Substeps that met the force tolerance, of all.
+    pub converged: (usize, usize),
+}
+
+/// The guidewire pushed 190 mm into [`bent_tube_anatomy`] (its J tip past the bend, the
+/// catheter left at the insertion), then turned at π rad/s for 30 steps (4 s, two turns),
+/// then left at rest for `hold` steps. None if a step failed.
+pub fn bent_tube_turn(
+    gw: &super::DeviceConfig,
+    cath: &super::DeviceConfig,
+    cfg: super::SimConfig,
+    hold: usize,
+) -> Option<TurnResponse> {
+    use super::{Actuation, DeviceId};
+    let mut sim = sim_in(&bent_tube_anatomy(), gw, cath, cfg);
+    let hz = sim.config().control_hz;
+    let push = Actuation {
+        translation_mm_s: 40.0,
+        rotation_rad_s: 0.0,
+    };
+    let steps = (190.0 / (40.0 / hz)).round() as usize;
+    for _ in 0..steps {
+        sim.step([push, Actuation::default()]).ok()?;
+    }
+    let turn = Actuation {
+        translation_mm_s: 0.0,
+        rotation_rad_s: PI,
+    };
+    let lag = |s: &super::Simulator| {
+        (s.rotation(DeviceId::Guidewire) - s.tip_angle(DeviceId::Guidewire)).to_degrees()
+    };
+    let start = sim.tip_angle(DeviceId::Guidewire);
+    let (mut out, mut tips) = (
+        TurnResponse {
+            max_lag_deg: 0.0,
+            end_lag_deg: 0.0,
+            rest_lag_deg: 0.0,
+            delay_steps: usize::MAX,
+            max_tip_step_deg: 0.0,
+            rate_ratio: f64::NAN,
+            converged: (0, 0),
+        },
+        Vec::new(),
+    );
+    let turning = 30;
+    for k in 0..turning + hold {
+        let a = if k < turning {
+            turn
+        } else {
+            Actuation::default()
+        };
+        let st = sim.step([a, Actuation::default()]).ok()?;
+        out.converged.0 += st.converged_substeps;
+        out.converged.1 += st.substeps;
+        let tip = sim.tip_angle(DeviceId::Guidewire);
+        let before = tips.last().copied().unwrap_or(start);
+        tips.push(tip);
+        if k < turning {
+            out.max_tip_step_deg = out.max_tip_step_deg.max((tip - before).to_degrees().abs());
+            out.max_lag_deg = out.max_lag_deg.max(lag(&sim));
+            if out.delay_steps == usize::MAX && (tip - start).to_degrees() >= 10.0 {
+                out.delay_steps = k + 1;
+            }
+        }
+        if k + 1 == turning {
+            out.end_lag_deg = lag(&sim);
+        }
+    }
+    out.rest_lag_deg = lag(&sim);
+    // One full proximal turn at π rad/s: 2 s.
+    let window = (2.0 * hz).round() as usize;
+    let tip_turn = tips[turning - 1] - tips[turning - 1 - window];
+    out.rate_ratio = tip_turn / (PI * window as f64 / hz);
+    Some(out)
+}
+
+/// Torsion of a straight rod: the base held at 0, a torque T on the free end; the twist is
+/// uniform and the end turns by θ = T·L/(GJ), GJ = G·J with G = E/(2(1 + ν)) and
+/// J = π d⁴/32 (a solid round wire). Solved by the twist solver on uneven edges.
+pub fn twisted_rod_case(gw: &super::DeviceConfig) -> Case {
+    use super::torsion::{TwistNode, TwistParams, TwistProblem, TwistWorkspace};
+    let d = gw.outer_diameter_mm;
+    let g = gw.youngs_modulus_mpa / (2.0 * (1.0 + gw.poisson_ratio));
+    let j_polar = PI * (d.powi(4) - gw.inner_diameter_mm.powi(4)) / 32.0;
+    let gj = g * j_polar;
+    let torque = 0.01;
+    // 40 edges of 1.5–3.5 mm (the simulator's spacing varies along a device).
+    let edges: Vec<f64> = (0..40)
+        .map(|k| 1.5 + 2.0 * ((k * 7) % 11) as f64 / 10.0)
+        .collect();
+    let length: f64 = edges.iter().sum();
+    let node = TwistNode {
+        present: [true, false],
+        t: Vec3::z(),
+        u: Vec3::x(),
+        v: Vec3::y(),
+        ..TwistNode::default()
+    };
+    let nodes = vec![node; edges.len() + 1];
+    let problem = TwistProblem {
+        nodes: &nodes,
+        edge_len: &edges,
+        contacts: &[],
+        torsional_stiffness: [gw.torsional_stiffness(), 1.0],
+        proximal: [0.0; 2],
+        friction: 0.0,
+        slip_epsilon: 0.01,
+        tip_torque: [torque, 0.0],
+    };
+    let mut phi = vec![[0.0; 2]; nodes.len()];
+    let report = problem.solve(
+        &mut phi,
+        &TwistParams::default(),
+        &mut TwistWorkspace::default(),
+    );
+    Case {
+        name: "torsion, straight rod: end twist T·L/GJ (rad)".into(),
+        inputs: format!(
+            "L={length:.0} mm, d={d} mm, E={} MPa, ν={}, T={torque} N·mm",
+            gw.youngs_modulus_mpa, gw.poisson_ratio
+        ),
+        reference: torque * length / gj,
+        simulated: if report.converged {
+            phi[nodes.len() - 1][0]
+        } else {
+            f64::NAN
+        },
+        tolerance_pct: 0.01,
+    }
+}
+
+/// The torsion cases: the analytic twisted rod, the straight tube at μ = 0 (the tip settles
+/// at the proximal angle within 2°), and the bent tube with friction (the tip lags, then
+/// turns at the proximal rate; the lags are in the inputs column).
+pub fn torsion_cases(gw: &super::DeviceConfig, cath: &super::DeviceConfig) -> Vec<Case> {
+    let mut cases = vec![
+        twisted_rod_case(gw),
+        tube_rotation_case_with(gw, cath, torsion_config(0.0), 5),
+    ];
+    let r = bent_tube_turn(gw, cath, torsion_config(0.03), 10);
+    cases.push(Case {
+        name: "torsion, bent tube μ=0.03: tip turn per turn".into(),
+        inputs: match r {
+            Some(r) => format!(
+                "lags ≤ {:.0}°, whips {:.0}°/step (24° commanded)",
+                r.max_lag_deg, r.max_tip_step_deg
+            ),
+            None => "a step failed".into(),
+        },
+        reference: 1.0,
+        simulated: r.map_or(f64::NAN, |r| r.rate_ratio),
+        tolerance_pct: 10.0,
+    });
+    cases
 }
