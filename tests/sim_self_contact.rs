@@ -35,12 +35,20 @@ struct Push {
     converged: f64,
     /// Wire inserted past the tube's end (mm).
     overshoot: f64,
+    /// Largest reach of a node's surface beyond the wall (mm) and tip force (N).
+    excursion: f64,
+    tip_force: f64,
 }
 
 /// The guidewire pushed `steps` control steps at 40 mm/s into a 60 mm closed tube of
 /// radius 1.5 mm, the catheter held 10 mm in (μ as shipped).
 fn push_into_closed_end(self_contact: bool, steps: usize) -> Push {
-    let a = validate::tube_anatomy(60, 1.5);
+    push_into(60, 1.5, self_contact, steps)
+}
+
+/// The same push into a closed tube of `length` mm and `radius` mm.
+fn push_into(length: usize, radius: f64, self_contact: bool, steps: usize) -> Push {
+    let a = validate::tube_anatomy(length, radius);
     let gw = DeviceConfig::load(Path::new("configs/devices/guidewire.toml")).unwrap();
     let cath = DeviceConfig::load(Path::new("configs/devices/catheter.toml")).unwrap();
     let cfg = SimConfig {
@@ -54,6 +62,7 @@ fn push_into_closed_end(self_contact: bool, steps: usize) -> Push {
     };
     let per_step = 40.0 / sim.config().control_hz;
     let (mut closest, mut ratio) = (f64::INFINITY, 0.0f64);
+    let (mut excursion, mut tip_force) = (f64::NEG_INFINITY, 0.0f64);
     let (mut subs, mut conv) = (0, 0);
     let d = gw.outer_diameter_mm;
     for _ in 0..steps {
@@ -70,13 +79,52 @@ fn push_into_closed_end(self_contact: bool, steps: usize) -> Push {
         let tip = sim.tip(DeviceId::Guidewire);
         ratio = ratio.max((tip - before).norm() / per_step);
         closest = closest.min(closest_strands(sim.nodes(), sim.arcs(), 2.0 * d));
+        excursion = excursion.max(sim.max_wall_excursion());
+        tip_force = tip_force.max(sim.contact_forces().max_tip());
+        assert!(sim.nodes().iter().all(|x| x.iter().all(|v| v.is_finite())));
     }
     Push {
         closest,
         speed_ratio: ratio,
         converged: conv as f64 / subs as f64,
-        overshoot: sim.inserted(DeviceId::Guidewire) - 60.0,
+        overshoot: sim.inserted(DeviceId::Guidewire) - length as f64,
+        excursion,
+        tip_force,
     }
+}
+
+/// Prolapse: the J tip stops at the closed end of a wide (10 mm) vessel and the wire pushed
+/// on buckles into a loop beside it. Stable: no error, no NaN, every surface inside the wall,
+/// the substeps in equilibrium — but NOT the strands: at 117–122 mm inserted the J tip's last
+/// segment lies across its own loop (0.05 mm between the axes, then apart again from
+/// 127 mm). A crossing is a local equilibrium of the segment–segment penalty (the segments
+/// on either side of the crossed one push the tip segment both ways), so once the tip is
+/// across, self-contact holds it there; what puts it across is not yet found (not the tip
+/// predictor: keeping its extension off the strands changed nothing). Ignored until then:
+/// `cargo test --release --test sim_self_contact -- --ignored --nocapture`.
+#[test]
+#[ignore = "the J tip crosses its own loop at 117-122 mm (0.05 mm apart); see the doc comment"]
+fn a_prolapsing_wire_buckles_into_a_stable_loop() {
+    let d = 0.89;
+    let p = push_into(80, 5.0, true, 24);
+    eprintln!(
+        "prolapse: {:.0} mm pushed past the end, strands >= {:.3} mm ({:.2} d), surface <= {:.3} mm beyond the wall, tip force <= {:.3} N, tip <= {:.2} x commanded, {:.1} % converged",
+        p.overshoot,
+        p.closest,
+        p.closest / d,
+        p.excursion,
+        p.tip_force,
+        p.speed_ratio,
+        100.0 * p.converged
+    );
+    assert!(p.overshoot > 40.0, "{} mm past the end", p.overshoot);
+    assert!(p.closest >= 0.8 * d, "strands {:.3} mm apart", p.closest);
+    assert!(
+        p.excursion <= 0.2,
+        "surface {:.3} mm beyond the wall",
+        p.excursion
+    );
+    assert!(p.converged >= 0.9, "{:.1} % converged", 100.0 * p.converged);
 }
 
 #[test]
@@ -97,8 +145,9 @@ fn a_wire_folding_back_in_a_closed_tube_does_not_pass_through_itself() {
         on.overshoot
     );
     assert!(on.closest >= 0.8 * d, "strands {:.3} mm apart", on.closest);
-    // Measured: up to 1.65x in the steps where the fold forms and moves (the returning tip
-    // runs at the push plus twice the fold's own motion), ~1.1x once it slides steadily.
+    // Measured: up to 1.36x in the steps where the fold forms and moves (the returning tip
+    // runs at the push plus twice the fold's own motion; 1.65x with node-segment pairs),
+    // ~1.1x once it slides steadily.
     // The bound (1.1x at every step) is not met during the fold; the bound here
     // catches strands passing through each other, where the tip races ahead many-fold.
     assert!(
@@ -107,8 +156,9 @@ fn a_wire_folding_back_in_a_closed_tube_does_not_pass_through_itself() {
         on.speed_ratio
     );
     // The fold itself is a snap-through (no nearby equilibrium while it forms): those
-    // substeps miss the tolerance even after halving and are counted; once folded, the
-    // strands slide on each other in equilibrium.
+    // substeps miss the tolerance even after halving and are counted (88.4 % converge;
+    // 73.8 % with node-segment pairs); once folded, the strands slide on each other in
+    // equilibrium.
     assert!(
         on.converged >= 0.7,
         "{:.1} % converged",

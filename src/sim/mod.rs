@@ -550,9 +550,10 @@ impl Simulator {
             let prev = self.rod.x[j - 1];
             let h = self.s[j] - self.s[j - 1];
             let mut dir = (self.rod.x[j] - prev).try_normalize(1e-12).unwrap_or(d);
+            let r = self.contact_radius(self.s[j]);
             for _ in 0..3 {
                 let candidate = prev + dir * h;
-                let q = self.lumen.query(&candidate, self.contact_radius(self.s[j]));
+                let q = self.lumen.query(&candidate, r);
                 if q.penetration <= 0.0 {
                     break;
                 }

@@ -86,15 +86,17 @@ pub struct Contact<'a> {
     pub self_contact: bool,
 }
 
-/// A node and a rod segment far from it along the rod that may touch (mm apart less than
-/// their radii plus [`SELF_MARGIN_MM`] when listed). The penalty acts on the overlap
-/// p = rᵢ + r_seg − d, d the distance from node i to segment (k, k+1), with the wall's force
-/// law ([`Contact::force`]); its Hessian keeps the node's and the segment's own 3×3 blocks
-/// (the coupling between them lies outside the band and is left to the iterations).
+/// Two rod segments, (a, a+1) and (b, b+1) with a < b, far apart along the rod, that may
+/// touch (less than their radii plus [`SELF_MARGIN_MM`] apart when listed). The penalty
+/// acts on the overlap p = r_a + r_b − d, d the distance between their closest points, with
+/// the wall's force law ([`Contact::force`]). Segment against segment, not node against
+/// segment: two segments crossing in an X have their nodes farther apart than their
+/// crossing point, and node–segment forces on a crossing segment cancel (a wire tip
+/// caught across its own loop stayed crossed).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SelfPair {
-    pub node: usize,
-    pub segment: usize,
+    pub a: usize,
+    pub b: usize,
 }
 
 /// Candidate self-contact pairs are those within this of touching (mm); the list is rebuilt
@@ -139,17 +141,40 @@ pub struct SoftModes {
     pub active: [bool; 2],
 }
 
-/// Closest point of segment a–b to x: (parameter t ∈ [0, 1], vector from the point to x).
+/// Closest points of segments p1–q1 and p2–q2 (Ericson, *Real-Time Collision Detection*,
+/// 5.1.9): parameters (s, t) ∈ [0, 1]² and the vector from the second point to the first.
 #[inline]
-fn point_segment(x: &Vec3, a: &Vec3, b: &Vec3) -> (f64, Vec3) {
-    let ab = b - a;
-    let q = ab.norm_squared();
-    let t = if q > 0.0 {
-        ((x - a).dot(&ab) / q).clamp(0.0, 1.0)
+fn segment_segment(p1: &Vec3, q1: &Vec3, p2: &Vec3, q2: &Vec3) -> (f64, f64, Vec3) {
+    let (d1, d2, r) = (q1 - p1, q2 - p2, p1 - p2);
+    let (a, e, f) = (d1.norm_squared(), d2.norm_squared(), d2.dot(&r));
+    const EPS: f64 = 1e-18;
+    let (s, t) = if a <= EPS && e <= EPS {
+        (0.0, 0.0)
+    } else if a <= EPS {
+        (0.0, (f / e).clamp(0.0, 1.0))
     } else {
-        0.0
+        let c = d1.dot(&r);
+        if e <= EPS {
+            ((-c / a).clamp(0.0, 1.0), 0.0)
+        } else {
+            let b = d1.dot(&d2);
+            let denom = a * e - b * b;
+            let s = if denom > EPS {
+                ((b * f - c * e) / denom).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let t = (b * s + f) / e;
+            if t < 0.0 {
+                ((-c / a).clamp(0.0, 1.0), 0.0)
+            } else if t > 1.0 {
+                (((b - c) / a).clamp(0.0, 1.0), 1.0)
+            } else {
+                (s, t)
+            }
+        }
     };
-    (t, x - (a + ab * t))
+    (s, t, (p1 + d1 * s) - (p2 + d2 * t))
 }
 
 impl Contact<'_> {
@@ -270,7 +295,7 @@ pub struct Workspace {
     /// The pressed pairs' rank-one Hessian terms k·J Jᵀ at the current iterate, as √k·J
     /// over (dof offset, 3-vector) entries; they couple nodes far apart along the rod, off
     /// the band, and enter the Newton step through the Woodbury identity.
-    self_rows: Vec<[(Option<usize>, Vec3); 3]>,
+    self_rows: Vec<[(Option<usize>, Vec3); 4]>,
     /// Broad-phase buffers of [`Rod::list_pairs`]: arc coordinate per node, and per block of
     /// nodes its first node, end, sphere centre and radius.
     arc: Vec<f64>,
@@ -383,7 +408,7 @@ fn newton_step(ws: &mut Workspace) {
     if m == 0 {
         return;
     }
-    let sparse_dot = |row: &[(Option<usize>, Vec3); 3], v: &[f64]| -> f64 {
+    let sparse_dot = |row: &[(Option<usize>, Vec3); 4], v: &[f64]| -> f64 {
         row.iter()
             .filter_map(|(o, u)| o.map(|o| u.x * v[o] + u.y * v[o + 1] + u.z * v[o + 2]))
             .sum()
@@ -506,7 +531,7 @@ impl Rod {
         }
         if let Some(c) = contact {
             for p in &ws.pairs {
-                let (pen, _, _) = self.self_overlap(x, p);
+                let (pen, _, _, _) = self.self_overlap(x, p);
                 e += c.energy(pen);
             }
         }
@@ -543,23 +568,23 @@ impl Rod {
         e
     }
 
-    /// Overlap (mm) of a self-contact pair at positions `x`, the segment parameter t of the
-    /// closest point and the unit direction from it to the node.
+    /// Overlap (mm) of a self-contact pair at positions `x`, the closest points' parameters
+    /// (s on segment a, t on segment b) and the unit direction from b's point to a's.
     #[inline]
-    fn self_overlap(&self, x: &[Vec3], p: &SelfPair) -> (f64, f64, Vec3) {
-        let (k, i) = (p.segment, p.node);
-        let (t, v) = point_segment(&x[i], &x[k], &x[k + 1]);
+    fn self_overlap(&self, x: &[Vec3], p: &SelfPair) -> (f64, f64, f64, Vec3) {
+        let (a, b) = (p.a, p.b);
+        let (s, t, v) = segment_segment(&x[a], &x[a + 1], &x[b], &x[b + 1]);
         let d = v.norm();
-        let r = self.radius[i] + self.radius[k].max(self.radius[k + 1]);
+        let r = self.radius[a].max(self.radius[a + 1]) + self.radius[b].max(self.radius[b + 1]);
         let n = if d > 1e-12 { v / d } else { Vec3::zeros() };
-        (r - d, t, n)
+        (r - d, s, t, n)
     }
 
-    /// Lists the self-contact candidates at the current positions into `ws.pairs`: node i
-    /// and segment (k, k+1) within their radii plus [`SELF_MARGIN_MM`], more than a
-    /// quarter turn around their contact radius apart along the rod, and closer in space
-    /// than 0.7 × their distance along it (the rod between them turns by more than ~160°:
-    /// a straight or gently bent rod lists none).
+    /// Lists the self-contact candidates at the current positions into `ws.pairs`: segments
+    /// within their radii plus [`SELF_MARGIN_MM`], more than a quarter turn around their
+    /// contact radius apart along the rod, and closer in space than 0.7 × their distance
+    /// along it (the rod between them turns by more than ~160°: a straight or gently bent
+    /// rod lists none).
     fn list_pairs(&self, ws: &mut Workspace, smoothing: f64) {
         ws.pairs.clear();
         ws.pairs_at.clear();
@@ -589,30 +614,26 @@ impl Rod {
             let r = pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
             (lo, hi, c, r)
         }));
-        for &(ilo, ihi, ic, ir) in &blocks {
-            for &(klo, khi, kc, kr) in &blocks {
+        let seg_radius = |k: usize| self.radius[k].max(self.radius[k + 1]);
+        for (bi, &(ilo, ihi, ic, ir)) in blocks.iter().enumerate() {
+            for &(klo, khi, kc, kr) in &blocks[bi..] {
                 if (ic - kc).norm() > ir + kr + reach_max {
                     continue;
                 }
-                for i in ilo.max(self.fixed)..ihi {
-                    let xi = self.x[i];
-                    for k in klo..khi.min(n - 1) {
-                        let reach = self.radius[i] + self.radius[k].max(self.radius[k + 1]);
-                        let along = if arc[i] < arc[k] {
-                            arc[k] - arc[i]
-                        } else {
-                            (arc[i] - arc[k + 1]).max(0.0)
-                        };
+                // Segment 0 is the ghost edge outside the body.
+                for a in ilo.max(1)..ihi.min(n - 1) {
+                    for b in klo.max(a + 1)..khi.min(n - 1) {
+                        let reach = seg_radius(a) + seg_radius(b);
+                        // Arc length between the segments' nearest ends.
+                        let along = arc[b] - arc[a + 1];
                         if along < std::f64::consts::FRAC_PI_2 * reach {
                             continue;
                         }
-                        let (_, v) = point_segment(&xi, &self.x[k], &self.x[k + 1]);
+                        let (_, _, v) =
+                            segment_segment(&self.x[a], &self.x[a + 1], &self.x[b], &self.x[b + 1]);
                         let d = v.norm();
                         if d < reach + SELF_MARGIN_MM + smoothing && d < 0.7 * along {
-                            ws.pairs.push(SelfPair {
-                                node: i,
-                                segment: k,
-                            });
+                            ws.pairs.push(SelfPair { a, b });
                         }
                     }
                 }
@@ -1030,28 +1051,30 @@ impl Rod {
         }
         if let Some(c) = contact {
             for p in &ws.pairs {
-                let (pen, t, nrm) = self.self_overlap(x, p);
+                let (pen, s, t, nrm) = self.self_overlap(x, p);
                 if pen <= -c.smoothing {
                     continue;
                 }
-                // E(p), p = r − |x_i − x_seg(t)|: ∂p/∂x_i = −n, ∂p/∂x_k = (1−t) n,
-                // ∂p/∂x_{k+1} = t n.
+                // E(p), p = r − |x_a(s) − x_b(t)| at the closest points (fixed s, t: the
+                // envelope theorem): ∂p/∂x_a = −(1−s) n, ∂p/∂x_{a+1} = −s n,
+                // ∂p/∂x_b = (1−t) n, ∂p/∂x_{b+1} = t n.
                 let f = c.force(pen);
                 let kn = if pen > 0.0 {
                     c.stiffness
                 } else {
                     c.stiffness_at(pen)
                 };
-                let (i, k) = (p.node, p.segment);
-                add_g(g, i, &(nrm * -f));
-                add_g(g, k, &(nrm * (f * (1.0 - t))));
-                add_g(g, k + 1, &(nrm * (f * t)));
+                let dp = [
+                    (p.a, -(1.0 - s)),
+                    (p.a + 1, -s),
+                    (p.b, 1.0 - t),
+                    (p.b + 1, t),
+                ];
+                for (j, w) in dp {
+                    add_g(g, j, &(nrm * (f * w)));
+                }
                 let sk = kn.sqrt();
-                ws.self_rows.push([
-                    (off(i), nrm * -sk),
-                    (off(k), nrm * ((1.0 - t) * sk)),
-                    (off(k + 1), nrm * (t * sk)),
-                ]);
+                ws.self_rows.push(dp.map(|(j, w)| (off(j), nrm * (w * sk))));
             }
         }
         for (i, fo) in &loads.forces {
