@@ -47,6 +47,31 @@ fn options(runs: &Path, out: &Path) -> ReportOptions {
 }
 
 #[test]
+fn the_validation_selection_ignores_the_held_out_success() {
+    use mtnav::report::runs::{EvalPoint, best_index, selected_index};
+    let e = |step, held: f64, val: Option<f64>, val_t: Option<f64>| EvalPoint {
+        step,
+        episodes: 20,
+        success_rate_pct: held,
+        procedure_time_s: Some(20.0),
+        path_ratio_pct: 90.0,
+        val_success_rate_pct: val,
+        val_procedure_time_s: val_t,
+    };
+    let evals = [
+        e(1, 50.0, Some(60.0), Some(30.0)),
+        e(2, 95.0, Some(70.0), Some(25.0)), // the paper's pick (best held-out)
+        e(3, 80.0, Some(90.0), Some(28.0)),
+        e(4, 85.0, Some(90.0), Some(24.0)), // validation tie, faster: the honest pick
+        e(5, 90.0, Some(90.0), Some(24.0)), // full tie: the earlier one stays
+    ];
+    assert_eq!(best_index(&evals), 1);
+    assert_eq!(selected_index(&evals), Some(3));
+    let old = [e(1, 50.0, None, None), e(2, 60.0, None, None)];
+    assert_eq!(selected_index(&old), None, "no validation columns, no selection");
+}
+
+#[test]
 fn paired_t_test_matches_known_values() {
     let a = [0.62, 0.70, 0.55, 0.81, 0.66, 0.74, 0.59, 0.68];
     let b = [0.71, 0.78, 0.60, 0.85, 0.75, 0.80, 0.58, 0.77];

@@ -43,6 +43,8 @@ fn unknown_key_is_rejected_naming_file() {
 fn invalid_values_name_the_field() {
     for (text, field) in [
         ("tau = 0.0", "tau"),
+        ("polyak_policy_tau = 1.5", "polyak_policy_tau"),
+        ("polyak_policy_tau = nan", "polyak_policy_tau"),
         ("gamma = 1.5", "gamma"),
         ("reward_scale = 0.0", "reward_scale"),
         ("embedder = \"lstm\"\nembedder_size = 0", "embedder_size"),

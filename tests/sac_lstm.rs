@@ -272,3 +272,60 @@ fn behaviour_cloning_pulls_the_policy_to_the_demonstrated_actions() {
         "BC should imitate the demonstrations: |a - 0.6| = {cloned} with BC, {plain} without"
     );
 }
+
+/// The averaged acting networks (`polyak_policy_tau`): off at 0, the online networks at 1,
+/// a lagging average in between (evaluation acts with it), carried by the checkpoint; a
+/// checkpoint without them starts the average at the online networks.
+#[test]
+fn polyak_averaged_policy_lags_the_online_one_and_is_checkpointed() {
+    let dir = std::env::temp_dir().join(format!("mtnav-sac-ema-{}", std::process::id()));
+    let rp = filled_replay(true);
+    let mut rng = StdRng::seed_from_u64(5);
+    let mut batch = SeqBatch::new();
+    let with = |r: f32| SacConfig {
+        polyak_policy_tau: r,
+        ..small_lstm_cfg()
+    };
+    let (mut off, mut one, mut ema) = (
+        Sac::new(&with(0.0), 2, 1),
+        Sac::new(&with(1.0), 2, 1),
+        Sac::new(&with(0.05), 2, 1),
+    );
+    assert!(off.averaged.is_none());
+    for _ in 0..4 {
+        rp.sample(8, 4, 4, &mut rng, &mut batch);
+        let l = off.update(&batch);
+        // The average does not touch training: same losses with and without it.
+        assert_eq!(l, one.update(&batch));
+        assert_eq!(l, ema.update(&batch));
+    }
+    let avg = |s: &Sac| {
+        let a = s.averaged.as_ref().expect("averaged policy on");
+        (flat(&a.embedder), flat(&a.policy))
+    };
+    assert_eq!(flat(&one.policy), flat(&off.policy));
+    assert_eq!(avg(&one), (flat(&one.embedder), flat(&one.policy)), "tau 1 = online");
+    let (e, p) = avg(&ema);
+    assert_ne!(p, flat(&ema.policy), "the average lags the online policy");
+    assert_ne!(e, flat(&ema.embedder), "and the online embedder");
+    let init = Sac::new(&with(0.05), 2, 1);
+    assert_ne!(p, flat(&init.policy), "and moved from the initial one");
+    // Evaluation acts with the average; exploration (`act`) with the online networks.
+    assert_eq!(flat(&ema.eval_policy().policy), p);
+    assert_eq!(flat(&ema.online_policy().policy), flat(&ema.policy));
+    assert_eq!(flat(&off.eval_policy().policy), flat(&off.policy));
+
+    // Checkpointed: a fresh agent restores the average bit for bit ...
+    let cpath = dir.join("ema.safetensors");
+    ema.save_checkpoint(&cpath).expect("save");
+    let mut fresh = Sac::new(&with(0.05), 2, 1);
+    fresh.load_checkpoint(&cpath, ema.updates).expect("load");
+    assert_eq!(avg(&fresh), avg(&ema));
+    // ... and a checkpoint without it (tau 0) starts the average at the online networks.
+    let opath = dir.join("plain.safetensors");
+    off.save_checkpoint(&opath).expect("save");
+    let mut from_plain = Sac::new(&with(0.05), 2, 1);
+    assert!(from_plain.load_checkpoint(&opath, off.updates).expect("load"));
+    assert_eq!(avg(&from_plain), (flat(&off.embedder), flat(&off.policy)));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -30,6 +30,7 @@ fn tiny_config(dir: &Path, workers: usize, total: u64) -> TrainConfig {
     common::write_short_env(dir);
     let train_toml = format!(
         "env = \"env.toml\"\nworkers = {workers}\ncheckpoint_every = 150\ntracking = \"dual\"\n\
+         validation_targets = 4\n\
          [sac]\ntotal_steps = {total}\nheatup_steps = 100\neval_every = 200\neval_episodes = 2\n\
          embedder = \"lstm\"\nembedder_size = 8\nhidden = [16, 16]\nbatch_size = 8\nseq_len = 4\n\
          burn_in = 2\nbuffer_size = 10000\n"
@@ -77,6 +78,8 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
         "best.safetensors",
         "best.json",
         "best_eval.json",
+        "selected.safetensors",
+        "selection.json",
         "final.safetensors",
         "final.json",
         "best_trajectories.csv",
@@ -144,6 +147,37 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
     );
     assert!(csv_rows(&run.join("eval.csv")).len() > eval1.len());
 
+    // The validation selection: the first evaluation with the highest validation success
+    // (ties: lower validation procedure time), reported with its held-out metrics.
+    let text = std::fs::read_to_string(run.join("eval.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
+    let evals = csv_rows(&run.join("eval.csv"));
+    let num = |r: &Vec<String>, c: &str| r[col(c)].parse::<f64>().ok();
+    let key = |r: &Vec<String>| {
+        (
+            num(r, "val_success_rate_pct").unwrap(),
+            -num(r, "val_procedure_time_s").unwrap_or(f64::INFINITY),
+        )
+    };
+    let mut want = &evals[0];
+    for r in &evals {
+        assert_eq!(r[col("val_episodes")], "4", "4 validation episodes");
+        if key(r) > key(want) {
+            want = r;
+        }
+    }
+    let sel: rundir::Selection =
+        serde_json::from_str(&std::fs::read_to_string(run.join("selection.json")).unwrap())
+            .unwrap();
+    let v = sel.validation.expect("a validation selection");
+    assert_eq!(v.step.to_string(), want[col("step")]);
+    assert_eq!(Some(v.success_rate_pct), num(want, "success_rate_pct"));
+    assert_eq!(Some(v.val_success_rate_pct), num(want, "val_success_rate_pct"));
+    let last_marked = evals.iter().rev().find(|r| r[col("selected")] == "1").unwrap();
+    assert_eq!(last_marked[col("step")], want[col("step")]);
+    assert_eq!(sel.paper, Some(rundir::read_checkpoint(&run).unwrap().best.unwrap()));
+
     // The best policy evaluates on the held-out targets.
     let policy = PolicyModel::load(&run.join("best.safetensors")).unwrap();
     let env = MtEnv::load(&dir.join("env.toml")).unwrap();
@@ -187,6 +221,42 @@ fn single_thread_runs_are_reproducible() {
 
 fn kcl_env() -> MtEnv {
     MtEnv::load(Path::new("configs/env.toml")).unwrap()
+}
+
+#[test]
+fn validation_targets_are_distinct_training_targets_over_both_branches() {
+    use mtnav::env::list_targets;
+    use mtnav::train::eval::validation_schedule;
+    let env = kcl_env();
+    let envs = std::slice::from_ref(&env);
+    let plan = validation_schedule(envs, 10);
+    let names: Vec<String> = plan.iter().map(|(_, t)| t.to_string()).collect();
+    // 5 per branch, alternating, spread evenly over each branch's 20 training targets.
+    assert_eq!(
+        names,
+        [
+            "lica:train:2", "rica:train:2", "lica:train:6", "rica:train:6", "lica:train:10",
+            "rica:train:10", "lica:train:14", "rica:train:14", "lica:train:18", "rica:train:18"
+        ]
+    );
+    let heldout = list_targets(env.anatomy(), Split::Test);
+    let train = list_targets(env.anatomy(), Split::Train);
+    for (a, t) in &plan {
+        assert_eq!(*a, 0);
+        assert!(!heldout.contains(t), "{t} is held out");
+        assert!(train.contains(t), "{t} is a training target");
+    }
+    assert_eq!(validation_schedule(envs, 10), plan, "deterministic");
+    // Capped at the 40 distinct training targets; 0 = none; an odd count favours LICA.
+    let all = validation_schedule(envs, 100);
+    assert_eq!(all.len(), train.len());
+    let mut uniq: Vec<String> = all.iter().map(|(_, t)| t.to_string()).collect();
+    uniq.sort();
+    uniq.dedup();
+    assert_eq!(uniq.len(), train.len());
+    assert!(validation_schedule(envs, 0).is_empty());
+    let three = validation_schedule(envs, 3);
+    assert_eq!(three.iter().filter(|(_, t)| t.region == "lica").count(), 2);
 }
 
 /// A stand-in for the IRL reward R2 (test double, not shipped): a smooth function of the

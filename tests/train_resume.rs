@@ -21,14 +21,15 @@ fn tmp_dir(name: &str) -> PathBuf {
 }
 
 /// A tiny run on kcl-mt (60-step episodes, small LSTM SAC, 2 expert episodes with behaviour
-/// cloning), checkpoints every 120 steps.
+/// cloning, 2 validation episodes, the Polyak-averaged policy evaluated), checkpoints every
+/// 120 steps.
 fn write_config(dir: &Path) -> PathBuf {
     common::write_short_env(dir);
     let train_toml = "env = \"env.toml\"\nworkers = 0\ncheckpoint_every = 120\n\
-         tracking = \"dual\"\neval_threads = 1\n[expert]\nepisodes = 2\n\
+         tracking = \"dual\"\neval_threads = 1\nvalidation_targets = 2\n[expert]\nepisodes = 2\n\
          [sac]\ntotal_steps = 720\nheatup_steps = 100\neval_every = 240\neval_episodes = 2\n\
          embedder = \"lstm\"\nembedder_size = 8\nhidden = [16, 16]\nbatch_size = 8\nseq_len = 4\n\
-         burn_in = 2\nbuffer_size = 10000\nbc_weight = 0.4\n";
+         burn_in = 2\nbuffer_size = 10000\nbc_weight = 0.4\npolyak_policy_tau = 0.05\n";
     let p = dir.join("train.toml");
     std::fs::write(&p, train_toml).unwrap();
     p
@@ -125,6 +126,17 @@ fn kill_and_resume_gives_the_same_updates_as_an_uninterrupted_run() {
     assert!(stdout.contains(&format!("resumed from {at}")), "{stdout}");
 
     let time_cols = ["steps_per_s", "wall_s", "eval_wall_s"];
+    for f in ["selection.json"] {
+        let strip = |p: &Path| -> serde_json::Value {
+            let mut v: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
+            for k in ["paper", "validation"] {
+                v[k].as_object_mut().map(|o| o.remove("wall_s"));
+            }
+            v
+        };
+        assert_eq!(strip(&whole.join(f)), strip(&killed.join(f)), "{f}");
+    }
     for csv in ["train.csv", "eval.csv", "eval_targets.csv"] {
         let (a, b) = (
             timeless(&whole.join(csv), &time_cols),
@@ -133,7 +145,8 @@ fn kill_and_resume_gives_the_same_updates_as_an_uninterrupted_run() {
         assert!(a.len() >= 3, "{csv}: {} rows", a.len());
         assert_eq!(a, b, "{csv} differs after the resume at step {at}");
     }
-    for f in ["final.safetensors", "best.safetensors"] {
+    // The averaged policy (final, best, selected are averaged ones) resumes exactly too.
+    for f in ["final.safetensors", "best.safetensors", "selected.safetensors"] {
         assert_eq!(
             tensors(&whole.join(f)),
             tensors(&killed.join(f)),

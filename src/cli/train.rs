@@ -164,7 +164,7 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             x.episodes, x.successes, x.transitions, x.wall_s
         )),
         Event::Eval(r) => say(format!(
-            "eval {} @ {} steps ({:.0} s wall): success rate {:.1} %, procedure time {}, path ratio {:.1} %{} [{:.0} s]",
+            "eval {} @ {} steps ({:.0} s wall): success rate {:.1} %, procedure time {}, path ratio {:.1} %{}{}{} [{:.0} s]",
             r.eval,
             r.step,
             r.wall_s,
@@ -172,7 +172,10 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             r.procedure_time_s
                 .map_or("-".into(), |p| format!("{p:.1} s")),
             r.path_ratio_pct,
-            if r.best { "  (best)" } else { "" },
+            r.val_success_rate_pct
+                .map_or(String::new(), |v| format!(", validation {v:.1} %")),
+            if r.best { "  (best held-out)" } else { "" },
+            if r.selected { "  (selected on validation)" } else { "" },
             r.eval_wall_s
         )),
     };
@@ -188,15 +191,12 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
         rep.episodes,
         rep.updates
     )?;
-    if let Some(b) = &rep.best {
-        outln!(
-            "best evaluation @ {} exploration steps: success rate {:.1} %, procedure time {}, path ratio {:.1} %",
-            b.step,
-            b.success_rate_pct,
-            b.procedure_time_s
-                .map_or("-".into(), |p| format!("{p:.1} s")),
-            b.path_ratio_pct
-        )?;
+    let selection = mtnav::train::rundir::Selection {
+        paper: rep.best.clone(),
+        validation: rep.selected.clone(),
+    };
+    for line in selection.describe() {
+        outln!("{line}")?;
     }
     outln!("run directory: {}", rep.run_dir.display())?;
     log.finish(&format!(
@@ -270,6 +270,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
             s.wall_s
         )?;
         print_metrics(&s)?;
+        print_selection(a.policy)?;
         outln!("  per target (successes / episodes, mean path ratio):")?;
         for t in mtnav::train::eval_targets(&env) {
             let eps: Vec<_> = s.episodes.iter().filter(|e| e.target == t).collect();
@@ -383,6 +384,7 @@ fn eval_set(
         s.wall_s
     )?;
     print_metrics(&s)?;
+    print_selection(a.policy)?;
     for (title, groups) in [("anatomy", &by_anatomy), ("arch type", &by_type)] {
         outln!("  per {title} (episodes, success rate, procedure time, path ratio):")?;
         for g in groups.iter() {
@@ -395,6 +397,21 @@ fn eval_set(
                     .map_or("-".into(), |p| format!("{p:.1} s")),
                 g.path_ratio_pct
             )?;
+        }
+    }
+    Ok(())
+}
+
+/// The two selections of the run the policy file is in (its `selection.json`), if any.
+fn print_selection(policy: &Path) -> anyhow::Result<()> {
+    let dir = policy.parent().unwrap_or(Path::new("."));
+    if let Some(sel) = mtnav::train::rundir::Selection::read(dir) {
+        outln!(
+            "  the run's selections ({}):",
+            dir.join(mtnav::train::rundir::SELECTION_JSON).display()
+        )?;
+        for line in sel.describe() {
+            outln!("    {line}")?;
         }
     }
     Ok(())

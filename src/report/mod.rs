@@ -445,11 +445,23 @@ fn markdown(
 
     s.push_str("## Runs\n\n");
     s.push_str(
-        "| Run | Reward | Tracking | Seed | Expert replay | Trained / total steps | Evaluations | Best at | Success rate (%) | Procedure time (s) | Path ratio (%) | Wall time (h) |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "Best at / Success rate / Procedure time / Path ratio: the paper's selection, the best \
+         held-out evaluation (chosen on the targets it is reported on, so biased upward). \
+         Selected on validation: the evaluation with the best success on the validation \
+         targets (training targets, `validation_targets` of the config), and its held-out \
+         success rate (%), the honest figure.\n\n\
+         | Run | Reward | Tracking | Seed | Expert replay | Trained / total steps | Evaluations | Best at | Success rate (%) | Procedure time (s) | Path ratio (%) | Selected on validation at (validation %) | Its held-out success rate (%) | Wall time (h) |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in runs {
         let b = r.best_eval();
+        let (sel_at, sel_success) = match r.selected_eval() {
+            Some(e) => (
+                format!("{} ({:.1})", e.step, e.val_success_rate_pct.unwrap_or(0.0)),
+                format!("{:.1}", e.success_rate_pct),
+            ),
+            None => ("– (no validation)".to_string(), "–".to_string()),
+        };
         let trained = r.trained_steps.map_or("?".into(), |t| t.to_string());
         let state = if r.trained_steps.is_some_and(|t| t >= r.total_steps) {
             ""
@@ -464,7 +476,7 @@ fn markdown(
         };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {expert} | {trained} / {}{state} | {} | {} | {:.1} | {} | {:.1} | {} |",
+            "| {} | {} | {} | {} | {expert} | {trained} / {}{state} | {} | {} | {:.1} | {} | {:.1} | {sel_at} | {sel_success} | {} |",
             r.name,
             r.reward,
             r.tracking,

@@ -2,7 +2,10 @@
 //! configuration from the resolved `config.toml` (reward, tracking, seed), the evaluation
 //! curve from `eval.csv`, the best evaluation (highest success rate, ties: lower procedure
 //! time, the earlier one on a full tie — the trainer's rule) and its per-target outcomes from
-//! `eval_targets.csv`, and tip trajectories from `trajectories/eval-STEP.csv`.
+//! `eval_targets.csv`, and tip trajectories from `trajectories/eval-STEP.csv`. Beside the
+//! paper's best evaluation, the evaluation selected on validation (the training targets'
+//! validation columns of `eval.csv`, same rule on the validation metrics), whose held-out
+//! metrics are the honest figure.
 
 use std::path::{Path, PathBuf};
 
@@ -28,6 +31,10 @@ pub struct EvalPoint {
     pub procedure_time_s: Option<f64>,
     /// Mean path ratio over all episodes (%).
     pub path_ratio_pct: f64,
+    /// Validation success rate (%) and procedure time (s) on the training targets (`None` for
+    /// runs without validation).
+    pub val_success_rate_pct: Option<f64>,
+    pub val_procedure_time_s: Option<f64>,
 }
 
 /// One evaluation episode (a row of `eval_targets.csv`).
@@ -77,8 +84,10 @@ pub struct Run {
     /// Training wall time at the last checkpoint (s).
     pub wall_s: Option<f64>,
     pub evals: Vec<EvalPoint>,
-    /// Index of the best evaluation in `evals`.
+    /// Index of the best evaluation in `evals` (the paper's selection, on the held-out targets).
     pub best: usize,
+    /// Index of the evaluation selected on validation (`None` without validation columns).
+    pub selected: Option<usize>,
     /// The episodes of the best evaluation.
     pub best_episodes: Vec<Episode>,
     /// The best policy re-evaluated by `mtnav pipeline` (`best_heldout.csv`), if present and
@@ -89,6 +98,11 @@ pub struct Run {
 impl Run {
     pub fn best_eval(&self) -> &EvalPoint {
         &self.evals[self.best]
+    }
+
+    /// The evaluation selected on validation (training targets), if the run has one.
+    pub fn selected_eval(&self) -> Option<&EvalPoint> {
+        self.selected.map(|i| &self.evals[i])
     }
 
     /// The anatomies of the best evaluation's episodes, in first-appearance order (empty for
@@ -178,6 +192,7 @@ pub fn load_run(dir: &Path) -> Result<Run, ReportError> {
     let ckpt = read_checkpoint(dir);
     let evals = read_evals(&dir.join(rundir::EVAL_CSV))?;
     let best = best_index(&evals);
+    let selected = selected_index(&evals);
     let step = evals[best].step;
     let tpath = dir.join(rundir::EVAL_TARGETS_CSV);
     let best_episodes = read_episodes(&tpath, step)?;
@@ -210,6 +225,7 @@ pub fn load_run(dir: &Path) -> Result<Run, ReportError> {
         wall_s: ckpt.as_ref().map(|c| c.wall_s),
         evals,
         best,
+        selected,
         best_episodes,
         reeval,
     })
@@ -238,14 +254,25 @@ pub fn read_evals(path: &Path) -> Result<Vec<EvalPoint>, ReportError> {
             "path_ratio_pct",
         ],
     )?;
+    let with_val = csv.has("val_success_rate_pct") && csv.has("val_procedure_time_s");
     let mut out = Vec::with_capacity(csv.len());
     for r in csv.rows() {
+        let (val_success_rate_pct, val_procedure_time_s) = if with_val {
+            (
+                r.opt_f64("val_success_rate_pct")?,
+                r.opt_f64("val_procedure_time_s")?,
+            )
+        } else {
+            (None, None)
+        };
         out.push(EvalPoint {
             step: r.get("step")?,
             episodes: r.get("episodes")?,
             success_rate_pct: r.f64("success_rate_pct")?,
             procedure_time_s: r.opt_f64("procedure_time_s")?,
             path_ratio_pct: r.f64("path_ratio_pct")?,
+            val_success_rate_pct,
+            val_procedure_time_s,
         });
     }
     if out.is_empty() {
@@ -259,20 +286,35 @@ pub fn read_evals(path: &Path) -> Result<Vec<EvalPoint>, ReportError> {
 
 /// The best evaluation by the paper's (and the trainer's) rule.
 pub fn best_index(evals: &[EvalPoint]) -> usize {
+    best_by(evals, |e| Some((e.success_rate_pct, e.procedure_time_s))).unwrap_or(0)
+}
+
+/// The evaluation selected on validation by the trainer's rule (highest validation success,
+/// ties: lower validation procedure time, then the earlier one); `None` if no evaluation has
+/// validation metrics.
+pub fn selected_index(evals: &[EvalPoint]) -> Option<usize> {
+    best_by(evals, |e| {
+        e.val_success_rate_pct
+            .map(|s| (s, e.val_procedure_time_s))
+    })
+}
+
+/// The first evaluation with the highest (success rate, −procedure time) of `key`.
+fn best_by(evals: &[EvalPoint], key: impl Fn(&EvalPoint) -> Option<(f64, Option<f64>)>) -> Option<usize> {
     let pt = |p: Option<f64>| p.unwrap_or(f64::INFINITY);
-    let mut best = 0;
-    for (i, e) in evals.iter().enumerate().skip(1) {
-        let b = &evals[best];
-        let better = if e.success_rate_pct != b.success_rate_pct {
-            e.success_rate_pct > b.success_rate_pct
-        } else {
-            pt(e.procedure_time_s) < pt(b.procedure_time_s)
+    let mut best: Option<(usize, (f64, Option<f64>))> = None;
+    for (i, e) in evals.iter().enumerate() {
+        let Some(k) = key(e) else { continue };
+        let better = match &best {
+            None => true,
+            Some((_, b)) if k.0 != b.0 => k.0 > b.0,
+            Some((_, b)) => pt(k.1) < pt(b.1),
         };
         if better {
-            best = i;
+            best = Some((i, k));
         }
     }
-    best
+    best.map(|(i, _)| i)
 }
 
 /// The episodes of the evaluation at `step` in an `eval_targets.csv`-format file.

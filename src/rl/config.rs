@@ -48,6 +48,11 @@ pub struct SacConfig {
     pub reward_scale: f32,
     /// Polyak coefficient τ of the target critics (and target embedder).
     pub tau: f32,
+    /// Rate of the exponential moving average of the acting networks (embedder + policy head)
+    /// kept for evaluation: after every update `avg ← (1 − r)·avg + r·online` (Polyak
+    /// averaging of the iterates; 1 = the online networks). 0 = off: evaluation acts with the
+    /// online networks (the paper's SAC). Exploration always uses the online networks.
+    pub polyak_policy_tau: f32,
     /// Adam learning rate of the critics and the embedder.
     pub q_lr: f32,
     /// Adam learning rate of the policy.
@@ -98,6 +103,7 @@ impl Default for SacConfig {
             gamma: 0.99,
             reward_scale: 1.0,
             tau: 0.005,
+            polyak_policy_tau: 0.0,
             q_lr: 1e-3,
             policy_lr: 1e-3,
             alpha_lr: 1e-3,
@@ -159,6 +165,9 @@ impl SacConfig {
         }
         if !(self.tau > 0.0 && self.tau <= 1.0) {
             return bad("tau", "must be in (0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.polyak_policy_tau) {
+            return bad("polyak_policy_tau", "must be in [0, 1] (0: off)");
         }
         if !(self.update_to_data > 0.0 && self.update_to_data.is_finite()) {
             return bad(

@@ -22,5 +22,5 @@ pub use env::{Env, Step};
 pub use error::RlError;
 pub use pendulum::Pendulum;
 pub use replay::{EpisodeReplay, SeqBatch};
-pub use sac::{Act, ActorState, Losses, PolicyArch, PolicyModel, Sac};
+pub use sac::{Act, ActorState, AveragedPolicy, Losses, PolicyArch, PolicyModel, Sac};
 pub use train::{Control, EvalResult, Progress, TrainSummary, evaluate, train};

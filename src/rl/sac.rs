@@ -14,7 +14,10 @@
 //!    with the updated critics but the embedding `E(o)` computed in step 1 (saves one LSTM
 //!    pass; the embedder moved by only one Adam step since);
 //! 4. α: minimise `−α (log π + target_entropy)` in log α;
-//! 5. Polyak update of `Q1', Q2', E'`.
+//! 5. Polyak update of `Q1', Q2', E'`;
+//! 6. with `polyak_policy_tau = r > 0`: the averaged acting networks `Ē, π̄ ← (1 − r)·(Ē, π̄) +
+//!    r·(E, π)` (Polyak–Ruppert iterate averaging as an exponential moving average; not in the
+//!    paper), which evaluation acts with ([`Sac::eval_policy`]).
 //!
 //! All losses are averaged over real transitions (padding has weight 0).
 
@@ -247,6 +250,16 @@ impl PolicyModel {
         })
     }
 
+    /// Saves it as [`Sac::save_policy`] does (safetensors + architecture JSON, atomic).
+    pub fn save(&self, path: &Path) -> Result<(), RlError> {
+        io::save(
+            path,
+            &[("embedder", &self.embedder), ("policy", &self.policy)],
+            &self.arch,
+        )?;
+        Ok(())
+    }
+
     /// Fresh acting state.
     pub fn initial_state(&self) -> ActorState {
         ActorState::new(&self.embedder)
@@ -346,6 +359,8 @@ pub struct Sac {
     pub q1_target: Mlp,
     pub q2_target: Mlp,
     pub policy: Mlp,
+    /// The exponential moving average of `embedder` and `policy` (`polyak_policy_tau > 0`).
+    pub averaged: Option<AveragedPolicy>,
     /// log α, a `[1]` vector parameter.
     pub log_alpha: Param,
     pub target_entropy: f32,
@@ -369,7 +384,12 @@ impl Sac {
         let q2 = build_critic(e + act_dim, &cfg.hidden, &mut rng);
         let policy = build_policy(e, &cfg.hidden, act_dim, &mut rng);
         let z = || Mat::zeros(0, 0);
+        let averaged = (cfg.polyak_policy_tau > 0.0).then(|| AveragedPolicy {
+            embedder: embedder.clone(),
+            policy: policy.clone(),
+        });
         Self {
+            averaged,
             cfg: cfg.clone(),
             obs_dim,
             act_dim,
@@ -627,6 +647,11 @@ impl Sac {
         polyak_update(&mut self.q1_target, &self.q1, tau);
         polyak_update(&mut self.q2_target, &self.q2, tau);
         polyak_update(&mut self.embedder_target, &self.embedder, tau);
+        if let Some(avg) = &mut self.averaged {
+            let r = self.cfg.polyak_policy_tau;
+            polyak_update(&mut avg.embedder, &self.embedder, r);
+            polyak_update(&mut avg.policy, &self.policy, r);
+        }
         self.updates += 1;
 
         Losses {
@@ -667,6 +692,29 @@ impl Sac {
         Ok(())
     }
 
+    /// The networks evaluation acts with: the averaged ones with `polyak_policy_tau > 0`,
+    /// otherwise the online embedder and policy (as a [`PolicyModel`] snapshot).
+    pub fn eval_policy(&self) -> PolicyModel {
+        let (embedder, policy) = match &self.averaged {
+            Some(a) => (&a.embedder, &a.policy),
+            None => (&self.embedder, &self.policy),
+        };
+        PolicyModel {
+            arch: self.arch("mtnav-sac-policy-v1"),
+            embedder: embedder.clone(),
+            policy: policy.clone(),
+        }
+    }
+
+    /// The online acting networks (what exploration uses) as a [`PolicyModel`] snapshot.
+    pub fn online_policy(&self) -> PolicyModel {
+        PolicyModel {
+            arch: self.arch("mtnav-sac-policy-v1"),
+            embedder: self.embedder.clone(),
+            policy: self.policy.clone(),
+        }
+    }
+
     /// Adam's parameter lists in optimiser order, for initialising moments.
     fn init_moments(&mut self) {
         let mut q: Vec<&Param> = self.q1.params();
@@ -702,6 +750,10 @@ impl Sac {
             ("policy", &self.policy),
             ("log_alpha", &la),
         ];
+        if let Some(a) = &self.averaged {
+            modules.push((AVG_EMBEDDER, &a.embedder));
+            modules.push((AVG_POLICY, &a.policy));
+        }
         for (name, m) in ADAM_PREFIXES.iter().zip(&moments) {
             modules.push((name, m));
         }
@@ -718,9 +770,14 @@ impl Sac {
         ]
     }
 
-    /// The networks and log α to load into, by tensor prefix.
-    fn networks_mut<'a>(&'a mut self, la: &'a mut LogAlpha) -> Vec<(&'a str, &'a mut dyn Module)> {
-        vec![
+    /// The networks and log α to load into, by tensor prefix (with `averaged`: the averaged
+    /// acting networks too).
+    fn networks_mut<'a>(
+        &'a mut self,
+        la: &'a mut LogAlpha,
+        averaged: bool,
+    ) -> Vec<(&'a str, &'a mut dyn Module)> {
+        let mut out: Vec<(&'a str, &'a mut dyn Module)> = vec![
             ("embedder", &mut self.embedder),
             ("embedder_target", &mut self.embedder_target),
             ("q1", &mut self.q1),
@@ -729,14 +786,20 @@ impl Sac {
             ("q2_target", &mut self.q2_target),
             ("policy", &mut self.policy),
             ("log_alpha", la),
-        ]
+        ];
+        if let Some(a) = self.averaged.as_mut().filter(|_| averaged) {
+            out.push((AVG_EMBEDDER, &mut a.embedder));
+            out.push((AVG_POLICY, &mut a.policy));
+        }
+        out
     }
 
     /// Loads a checkpoint written by [`Sac::save_checkpoint`] into this agent; its
     /// architecture must match this agent's config. `updates` (the run's update count) is
     /// Adam's step count. Returns `false` for a checkpoint without Adam's moments (written
     /// before mtnav saved them): the networks are restored and Adam restarts from zero
-    /// moments, as such runs always resumed.
+    /// moments, as such runs always resumed. A checkpoint without the averaged policy (of a
+    /// run without `polyak_policy_tau`) starts the average at the restored online networks.
     pub fn load_checkpoint(&mut self, path: &Path, updates: u64) -> Result<bool, RlError> {
         let arch: PolicyArch = io::load_arch(path)?;
         let mine = self.arch("mtnav-sac-checkpoint-v1");
@@ -748,28 +811,48 @@ impl Sac {
         }
         self.init_moments();
         let mut la = LogAlpha(self.log_alpha.clone());
-        let mut moments = self.moments();
-        let with_moments = {
-            let mut modules = self.networks_mut(&mut la);
-            for (name, m) in ADAM_PREFIXES.iter().zip(moments.iter_mut()) {
-                modules.push((name, m));
+        // Checkpoints of older mtnav lack Adam's moments and / or the averaged policy: those
+        // parts are then left as they are (zero moments; the averaged policy = the online one).
+        let (mut with_avg, mut with_moments) = (self.averaged.is_some(), true);
+        loop {
+            let mut moments = self.moments();
+            let r = {
+                let mut modules = self.networks_mut(&mut la, with_avg);
+                if with_moments {
+                    for (name, m) in ADAM_PREFIXES.iter().zip(moments.iter_mut()) {
+                        modules.push((name, m));
+                    }
+                }
+                io::load(path, &mut modules)
+            };
+            match r {
+                Ok(()) => {
+                    if with_moments {
+                        let [mq, mp, ma] = moments;
+                        self.q_opt.set_moments(mq, updates);
+                        self.policy_opt.set_moments(mp, updates);
+                        self.alpha_opt.set_moments(ma, updates);
+                    }
+                    break;
+                }
+                Err(crate::nn::NnError::MissingTensor { name, .. })
+                    if with_moments && name.starts_with("adam_") =>
+                {
+                    with_moments = false;
+                }
+                Err(crate::nn::NnError::MissingTensor { name, .. })
+                    if with_avg && (name.starts_with(AVG_EMBEDDER) || name.starts_with(AVG_POLICY)) =>
+                {
+                    with_avg = false;
+                }
+                Err(e) => return Err(e.into()),
             }
-            io::load(path, &mut modules)
-        };
-        let restored = match with_moments {
-            Ok(()) => {
-                let [mq, mp, ma] = moments;
-                self.q_opt.set_moments(mq, updates);
-                self.policy_opt.set_moments(mp, updates);
-                self.alpha_opt.set_moments(ma, updates);
-                true
-            }
-            Err(crate::nn::NnError::MissingTensor { name, .. }) if name.starts_with("adam_") => {
-                io::load(path, &mut self.networks_mut(&mut la))?;
-                false
-            }
-            Err(e) => return Err(e.into()),
-        };
+        }
+        if let Some(a) = self.averaged.as_mut().filter(|_| !with_avg) {
+            copy_params(&mut a.embedder, &self.embedder);
+            copy_params(&mut a.policy, &self.policy);
+        }
+        let restored = with_moments;
         self.log_alpha = la.0;
         self.updates = updates;
         Ok(restored)
@@ -782,6 +865,17 @@ impl Sac {
         copy_params(&mut self.embedder_target, &self.embedder);
     }
 }
+
+/// The exponential moving average of the acting networks ([`SacConfig::polyak_policy_tau`]).
+#[derive(Clone, Debug)]
+pub struct AveragedPolicy {
+    pub embedder: Embedder,
+    pub policy: Mlp,
+}
+
+/// Tensor prefixes of the averaged embedder and policy head in a checkpoint.
+const AVG_EMBEDDER: &str = "avg_embedder";
+const AVG_POLICY: &str = "avg_policy";
 
 /// Tensor prefixes of the critic, policy and α optimisers' moments in a checkpoint.
 const ADAM_PREFIXES: [&str; 3] = ["adam_q", "adam_policy", "adam_alpha"];

@@ -79,6 +79,11 @@ pub struct TrainConfig {
     /// Write the evaluation episodes' tip trajectories (`trajectories/eval-STEP.csv`).
     #[serde(default = "default_true")]
     pub trajectories: bool,
+    /// Validation episodes at every evaluation, on distinct training targets spread over the
+    /// branches ([`super::eval::validation_schedule`]); the checkpoint with the best
+    /// validation success is the run's "selected on validation" model. 0 = no validation.
+    #[serde(default = "default_validation_targets")]
+    pub validation_targets: usize,
     /// SAC's reward scale per reward kind (sets `sac.reward_scale` for the run's reward).
     #[serde(default)]
     pub reward_scale: RewardScale,
@@ -145,6 +150,9 @@ fn default_workers() -> usize {
 fn default_checkpoint_every() -> u64 {
     10_000
 }
+fn default_validation_targets() -> usize {
+    10
+}
 fn default_true() -> bool {
     true
 }
@@ -160,6 +168,7 @@ impl Default for TrainConfig {
             eval_threads: 0,
             checkpoint_every: default_checkpoint_every(),
             trajectories: true,
+            validation_targets: default_validation_targets(),
             reward_scale: RewardScale::default(),
             expert: ExpertConfig::default(),
             anatomies: None,

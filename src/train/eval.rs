@@ -6,6 +6,14 @@
 //! ([`evaluate_set`]) episode `i` goes to the anatomy and target of
 //! [`super::anatomies::schedule`]. The policy is deterministic, so the result does not depend
 //! on how episodes are split over threads.
+//!
+//! **Validation** (not in the paper): the same deterministic episodes on a fixed subset of the
+//! *training* targets ([`validation_schedule`]), run beside every held-out evaluation, so the
+//! checkpoint reported as "selected on validation" is chosen without looking at the held-out
+//! targets it is then reported on. The paper picks its best model on the evaluation itself
+//! (the "paper" selection, kept beside it). Validation targets are trained on like every
+//! training target: they measure the policy on the training distribution, from the
+//! deterministic start of every evaluation episode.
 
 use serde::Serialize;
 
@@ -16,6 +24,8 @@ use crate::rl::Act;
 
 /// Reset seed of evaluation episode 0.
 pub const EVAL_SEED: u64 = 1_000_000;
+/// Reset seed of validation episode 0 (recorded in the info; the start is deterministic).
+pub const VALIDATION_SEED: u64 = 2_000_000;
 
 /// One evaluation episode's outcome.
 #[derive(Clone, Debug, Serialize)]
@@ -117,11 +127,85 @@ pub fn evaluate_set<A: Act + Sync + ?Sized>(
             cause: "no held-out (test) targets to evaluate on".into(),
         }));
     }
-    let eps = parallel_episodes(envs, episodes, threads, |envs, i| {
+    evaluate_plan(policy, envs, &plan, EVAL_SEED, threads, record_trajectories, t0)
+}
+
+/// Runs episode `i` of `plan` (anatomy index, target) with reset seed `seed0 + i`.
+fn evaluate_plan<A: Act + Sync + ?Sized>(
+    policy: &A,
+    envs: &[MtEnv],
+    plan: &[(usize, TargetRef)],
+    seed0: u64,
+    threads: usize,
+    record_trajectories: bool,
+    t0: std::time::Instant,
+) -> Result<EvalSummary, TrainError> {
+    let eps = parallel_episodes(envs, plan.len(), threads, |envs, i| {
         let (a, target) = &plan[i];
-        run_eval_episode(policy, &mut envs[*a], target, i, record_trajectories)
+        run_eval_episode(policy, &mut envs[*a], target, i, seed0, record_trajectories)
     })?;
     Ok(summarise(eps, t0.elapsed().as_secs_f64()))
+}
+
+/// The validation plan: up to `n` episodes on distinct *training* targets of `envs` (the
+/// training anatomies), deterministic. Anatomy `a` gets every `A`-th episode; within an
+/// anatomy the episodes alternate between its regions (LICA, RICA, …) and a region's `k`
+/// episodes go to training targets spread evenly over its `c` training targets (index
+/// `⌊(j + ½)·c / k⌋`, `j < k ≤ c`; `k` is capped at `c`, so the plan may be shorter than `n`).
+/// Never a held-out (test) target.
+pub fn validation_schedule(envs: &[MtEnv], n: usize) -> Vec<(usize, TargetRef)> {
+    let n_anat = envs.len().max(1);
+    let per: Vec<Vec<(usize, TargetRef)>> = envs
+        .iter()
+        .enumerate()
+        .map(|(a, env)| {
+            let n_a = n / n_anat + usize::from(a < n % n_anat);
+            let regions: Vec<(&str, usize)> = env
+                .anatomy()
+                .regions
+                .iter()
+                .map(|r| (r.name.as_str(), r.split(Split::Train).count()))
+                .filter(|&(_, c)| c > 0)
+                .collect();
+            let nr = regions.len().max(1);
+            let lists: Vec<Vec<TargetRef>> = regions
+                .iter()
+                .enumerate()
+                .map(|(r, &(name, c))| {
+                    let k = (n_a / nr + usize::from(r < n_a % nr)).min(c);
+                    (0..k)
+                        .map(|j| TargetRef::new(name, Split::Train, (2 * j + 1) * c / (2 * k)))
+                        .collect()
+                })
+                .collect();
+            let longest = lists.iter().map(Vec::len).max().unwrap_or(0);
+            (0..longest)
+                .flat_map(|j| lists.iter().filter_map(move |l| l.get(j).cloned()))
+                .map(|t| (a, t))
+                .collect()
+        })
+        .collect();
+    let longest = per.iter().map(Vec::len).max().unwrap_or(0);
+    (0..longest)
+        .flat_map(|j| per.iter().filter_map(move |l| l.get(j).cloned()))
+        .collect()
+}
+
+/// Runs the [`validation_schedule`] of `n` episodes over the training anatomies `envs`
+/// (deterministic, reset seeds from [`VALIDATION_SEED`]); `None` if `n = 0` or there is no
+/// training target.
+pub fn evaluate_validation<A: Act + Sync + ?Sized>(
+    policy: &A,
+    envs: &[MtEnv],
+    n: usize,
+    threads: usize,
+) -> Result<Option<EvalSummary>, TrainError> {
+    let t0 = std::time::Instant::now();
+    let plan = validation_schedule(envs, n);
+    if plan.is_empty() {
+        return Ok(None);
+    }
+    evaluate_plan(policy, envs, &plan, VALIDATION_SEED, threads, false, t0).map(Some)
 }
 
 /// Runs episodes `0..n` split over `threads` threads (0 = one per core), each thread with its
@@ -189,11 +273,12 @@ fn run_eval_episode<A: Act + ?Sized>(
     env: &mut MtEnv,
     target: &TargetRef,
     index: usize,
+    seed0: u64,
     record: bool,
 ) -> Result<EvalEpisode, TrainError> {
     use rand::SeedableRng;
     let mut rng = rand::rngs::StdRng::seed_from_u64(0); // unused: deterministic acting
-    let obs0 = env.reset_to(target, EVAL_SEED + index as u64)?;
+    let obs0 = env.reset_to(target, seed0 + index as u64)?;
     let mut obs: Vec<f32> = obs0.iter().map(|&x| x as f32).collect();
     let mut state = policy.initial_state();
     let mut trajectory = Vec::new();

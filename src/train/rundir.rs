@@ -11,8 +11,11 @@
 //!   checkpoint.json        the last checkpoint: counters, best evaluation, weights file
 //!   checkpoints/ckpt-STEP.safetensors (+ .json)   all networks, log α, Adam's moments
 //!   checkpoints/ckpt-STEP.replay.safetensors      the replay buffer
-//!   best.safetensors (+ .json)    policy (embedder + head) of the best evaluation
-//!   best_eval.json         that evaluation's metrics
+//!   best.safetensors (+ .json)    policy (embedder + head) of the best held-out evaluation
+//!   best_eval.json         that evaluation's metrics (the paper's selection)
+//!   selected.safetensors (+ .json)  policy of the best validation (training targets)
+//!   selection.json         both selections: the paper's (best held-out evaluation) and the
+//!                          one chosen on validation, with its held-out metrics
 //!   final.safetensors (+ .json)   policy at the end of the run
 //!   trajectories/eval-STEP.csv    tip trajectories of every evaluation episode
 //!   expert.json            what the scripted-expert replay holds (with `[expert]` on)
@@ -41,7 +44,12 @@ pub const CHECKPOINT_JSON: &str = "checkpoint.json";
 pub const CONFIG_TOML: &str = "config.toml";
 
 pub const TRAIN_HEADER: &str = "step,episode,worker,target,return,length,success,path_ratio_pct,updates,q1_loss,q2_loss,policy_loss,alpha_loss,alpha,entropy,q_mean,bc_loss,anatomy,steps_per_s,wall_s";
-pub const EVAL_HEADER: &str = "eval,step,wall_s,updates,episodes,success_rate_pct,procedure_time_s,path_ratio_pct,mean_return,eval_wall_s,best";
+pub const EVAL_HEADER: &str = "eval,step,wall_s,updates,episodes,success_rate_pct,procedure_time_s,path_ratio_pct,mean_return,eval_wall_s,best,val_episodes,val_success_rate_pct,val_procedure_time_s,val_mean_return,selected";
+
+/// The columns `eval.csv` gained with the validation set (issue 16), at its end; files of
+/// older runs lack them and get them, empty, on `--resume` ([`truncate_after`]).
+pub const VALIDATION_COLUMNS: &str =
+    "val_episodes,val_success_rate_pct,val_procedure_time_s,val_mean_return,selected";
 pub const EVAL_TARGETS_HEADER: &str = "step,episode,target,success,steps,procedure_time_s,path_ratio_pct,return,max_contact_force_n,sim_error,unconverged_substeps,tip_force_mean_n,tip_force_max_n,wall_force_max_n,anatomy";
 pub const TRAJECTORY_HEADER: &str = "episode,target,success,t_s,gw_x,gw_y,gw_z,cath_x,cath_y,cath_z,gw_xp,gw_zp,cath_xp,cath_zp,anatomy";
 
@@ -81,6 +89,71 @@ pub struct BestEval {
     pub wall_s: f64,
 }
 
+/// The checkpoint with the best validation success (on training targets; ties: the lower
+/// validation procedure time, then the earlier one), with its held-out metrics: the honest
+/// counterpart of [`BestEval`], whose choice looks at the held-out targets.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SelectedEval {
+    pub step: u64,
+    /// Validation episodes, success rate (%) and mean procedure time of the successful ones.
+    pub val_episodes: usize,
+    pub val_success_rate_pct: f64,
+    pub val_procedure_time_s: Option<f64>,
+    /// Held-out success rate (%), procedure time (s) and path ratio (%) of that checkpoint.
+    pub success_rate_pct: f64,
+    pub procedure_time_s: Option<f64>,
+    pub path_ratio_pct: f64,
+    pub wall_s: f64,
+}
+
+/// `selection.json`: the two ways of picking a run's model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Selection {
+    /// The paper's: the best held-out evaluation (`best.safetensors`).
+    pub paper: Option<BestEval>,
+    /// Chosen on the validation targets (`selected.safetensors`); `None` without validation.
+    pub validation: Option<SelectedEval>,
+}
+
+pub const SELECTION_JSON: &str = "selection.json";
+
+impl Selection {
+    /// One line per selection, for the terminal.
+    pub fn describe(&self) -> Vec<String> {
+        let time = |p: Option<f64>| p.map_or("-".into(), |p| format!("{p:.1} s"));
+        let mut out = Vec::new();
+        if let Some(b) = &self.paper {
+            out.push(format!(
+                "paper's selection (best held-out evaluation) @ {} exploration steps: success rate {:.1} %, procedure time {}, path ratio {:.1} % (chosen on the targets it is reported on)",
+                b.step,
+                b.success_rate_pct,
+                time(b.procedure_time_s),
+                b.path_ratio_pct
+            ));
+        }
+        match &self.validation {
+            Some(v) => out.push(format!(
+                "selected on validation ({} training targets: {:.1} %, {}) @ {} exploration steps: held-out success rate {:.1} %, procedure time {}, path ratio {:.1} %",
+                v.val_episodes,
+                v.val_success_rate_pct,
+                time(v.val_procedure_time_s),
+                v.step,
+                v.success_rate_pct,
+                time(v.procedure_time_s),
+                v.path_ratio_pct
+            )),
+            None => out.push("selected on validation: none (validation_targets = 0)".into()),
+        }
+        out
+    }
+
+    /// `run_dir/selection.json`, if present and readable.
+    pub fn read(run_dir: &Path) -> Option<Selection> {
+        let text = std::fs::read_to_string(run_dir.join(SELECTION_JSON)).ok()?;
+        serde_json::from_str(&text).ok()
+    }
+}
+
 /// `checkpoint.json`: what `--resume` restores besides the networks.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointState {
@@ -98,6 +171,10 @@ pub struct CheckpointState {
     pub next_eval: u64,
     pub next_checkpoint: u64,
     pub best: Option<BestEval>,
+    /// The validation selection so far (`None` in checkpoints of older mtnav or without
+    /// validation).
+    #[serde(default)]
+    pub selected: Option<SelectedEval>,
     /// Success rate of the last evaluation (%).
     pub last_success_rate_pct: Option<f64>,
     /// Step of the last evaluation.
@@ -230,6 +307,11 @@ pub fn truncate_after(run_dir: &Path, step: u64, anatomy: &str) -> Result<(), Tr
             c.join(",")
         });
         let migrate = at.filter(|_| text.lines().next() == old.as_deref());
+        // eval.csv without the validation columns: append them, empty.
+        let pre_validation = header
+            .strip_suffix(VALIDATION_COLUMNS)
+            .and_then(|h| h.strip_suffix(','));
+        let add_validation = pre_validation.is_some() && text.lines().next() == pre_validation;
         let mut out = String::with_capacity(text.len());
         for (i, line) in text.lines().enumerate() {
             let col = if name == EVAL_CSV { 1 } else { 0 };
@@ -250,6 +332,14 @@ pub fn truncate_after(run_dir: &Path, step: u64, anatomy: &str) -> Result<(), Tr
                         out.push_str(&f.join(","));
                     }
                     None => out.push_str(line),
+                }
+                if add_validation {
+                    if i == 0 {
+                        out.push(',');
+                        out.push_str(VALIDATION_COLUMNS);
+                    } else {
+                        out.push_str(&",".repeat(VALIDATION_COLUMNS.split(',').count()));
+                    }
                 }
                 out.push('\n');
             }
@@ -273,13 +363,16 @@ pub fn truncate_after(run_dir: &Path, step: u64, anatomy: &str) -> Result<(), Tr
 
 /// Files of a run that never reached its first checkpoint, removed before it starts again
 /// (`config.toml` stays: `--resume` read it).
-const RESTART_REMOVES: [&str; 10] = [
+const RESTART_REMOVES: [&str; 13] = [
     TRAIN_CSV,
     EVAL_CSV,
     EVAL_TARGETS_CSV,
     "best.safetensors",
     "best.json",
     "best_eval.json",
+    "selected.safetensors",
+    "selected.json",
+    SELECTION_JSON,
     "best_trajectories.csv",
     "final.safetensors",
     "final.json",
@@ -313,19 +406,30 @@ pub fn log_eval(
     updates: u64,
     s: &EvalSummary,
     best: bool,
+    validation: Option<&EvalSummary>,
+    selected: bool,
 ) -> Result<(), TrainError> {
-    let pt = s
-        .procedure_time_s
-        .map_or(String::new(), |p| format!("{p:.3}"));
+    let time = |p: Option<f64>| p.map_or(String::new(), |p| format!("{p:.3}"));
+    let pt = time(s.procedure_time_s);
+    let val = validation.map_or(",,,".to_string(), |v| {
+        format!(
+            "{},{:.2},{},{:.4}",
+            v.episodes.len(),
+            v.success_rate_pct,
+            time(v.procedure_time_s),
+            v.mean_return
+        )
+    });
     writeln!(
         logs.eval,
-        "{eval},{step},{wall_s:.1},{updates},{},{:.2},{pt},{:.2},{:.4},{:.1},{}",
+        "{eval},{step},{wall_s:.1},{updates},{},{:.2},{pt},{:.2},{:.4},{:.1},{},{val},{}",
         s.episodes.len(),
         s.success_rate_pct,
         s.path_ratio_pct,
         s.mean_return,
         s.wall_s,
-        u8::from(best)
+        u8::from(best),
+        u8::from(selected)
     )
     .map_err(io(&run_dir.join(EVAL_CSV), "cannot write"))?;
     for e in &s.episodes {

@@ -48,13 +48,13 @@ use rand::{Rng, SeedableRng};
 
 use super::anatomies::{self, draw_anatomy};
 use super::error::io;
-use super::eval::{EvalSummary, evaluate_set};
+use super::eval::{EvalSummary, evaluate_set, evaluate_validation};
 use super::expert::{ExpertStats, expert_replay_set};
-use super::rundir::{self, BestEval, CheckpointState, Logs};
+use super::rundir::{self, BestEval, CheckpointState, Logs, SelectedEval, Selection};
 use super::{TrainConfig, TrainError, make_reward};
 use crate::anatomy::Split;
 use crate::env::{ACT_DIM, EnvConfig, MtEnv, TargetRef};
-use crate::rl::{Env, EpisodeReplay, Losses, PolicyArch, PolicyModel, Sac, SeqBatch};
+use crate::rl::{Env, EpisodeReplay, Losses, PolicyModel, Sac, SeqBatch};
 
 /// What the caller (progress bar) is told.
 #[derive(Clone, Debug)]
@@ -95,6 +95,10 @@ pub struct EvalRecord {
     pub path_ratio_pct: f64,
     pub eval_wall_s: f64,
     pub best: bool,
+    /// Validation success rate (%) on the training targets (`None` without validation).
+    pub val_success_rate_pct: Option<f64>,
+    /// This evaluation's checkpoint is the best on validation so far.
+    pub selected: bool,
 }
 
 /// Totals of a training session.
@@ -110,6 +114,8 @@ pub struct TrainReport {
     pub episodes: u64,
     pub updates: u64,
     pub best: Option<BestEval>,
+    /// The checkpoint chosen on validation (training targets), with its held-out metrics.
+    pub selected: Option<SelectedEval>,
     pub resumed_from: Option<u64>,
 }
 
@@ -285,6 +291,7 @@ pub fn train_run(
             .as_ref()
             .map_or(cfg.checkpoint_every, |s| s.next_checkpoint),
         best: state.as_ref().and_then(|s| s.best.clone()),
+        selected: state.as_ref().and_then(|s| s.selected.clone()),
         last_success: state.as_ref().and_then(|s| s.last_success_rate_pct),
         last_eval_step: state.as_ref().and_then(|s| s.last_eval_step),
         sessions: state.as_ref().map_or(1, |s| s.sessions + 1),
@@ -297,6 +304,7 @@ pub fn train_run(
         window: VecDeque::new(),
         logs,
         eval_envs,
+        val_envs: envs.clone(),
         sac,
     };
     learner.window.push_back((0.0, step0));
@@ -326,6 +334,7 @@ pub fn train_run(
         episodes: learner.episodes,
         updates: learner.sac.updates,
         best: learner.best.clone(),
+        selected: learner.selected.clone(),
         resumed_from: state.map(|s| s.step),
     })
 }
@@ -353,22 +362,9 @@ fn config_text(cfg: &TrainConfig) -> String {
     )
 }
 
-/// The acting part of `sac` (a snapshot for workers and evaluation).
+/// The online acting part of `sac` (the rollout workers' snapshot).
 pub fn policy_snapshot(sac: &Sac) -> PolicyModel {
-    PolicyModel {
-        arch: PolicyArch {
-            format: "mtnav-sac-policy-v1".into(),
-            obs_dim: sac.obs_dim,
-            act_dim: sac.act_dim,
-            hidden: sac.cfg.hidden.clone(),
-            embedder: sac.cfg.embedder,
-            embedder_size: sac.cfg.embedder_size,
-            log_std_min: sac.cfg.log_std_min,
-            log_std_max: sac.cfg.log_std_max,
-        },
-        embedder: sac.embedder.clone(),
-        policy: sac.policy.clone(),
-    }
+    sac.online_policy()
 }
 
 /// One finished training episode (from a worker, or from the synchronous loop).
@@ -456,6 +452,8 @@ struct Learner {
     next_eval: u64,
     next_checkpoint: u64,
     best: Option<BestEval>,
+    /// The best checkpoint on validation so far.
+    selected: Option<SelectedEval>,
     last_success: Option<f64>,
     last_eval_step: Option<u64>,
     sessions: u64,
@@ -468,6 +466,8 @@ struct Learner {
     logs: Logs,
     /// The evaluation environments (one per held-out anatomy).
     eval_envs: Vec<MtEnv>,
+    /// The training environments (one per training anatomy) for validation episodes.
+    val_envs: Vec<MtEnv>,
 }
 
 impl Learner {
@@ -626,7 +626,8 @@ impl Learner {
             self.next_eval += self.cfg.sac.eval_every;
         }
         let t0 = Instant::now();
-        let policy = policy_snapshot(&self.sac);
+        // The averaged policy with `polyak_policy_tau > 0`, else the online one.
+        let policy = self.sac.eval_policy();
         let s: EvalSummary = evaluate_set(
             &policy,
             &self.eval_envs,
@@ -634,13 +635,21 @@ impl Learner {
             self.cfg.eval_threads,
             self.cfg.trajectories,
         )?;
+        let v = evaluate_validation(
+            &policy,
+            &self.val_envs,
+            self.cfg.validation_targets,
+            self.cfg.eval_threads,
+        )?;
         self.evals += 1;
+        let wall = self.wall_s();
+        // The paper's selection: the best held-out evaluation.
         let is_best = self
             .best
             .as_ref()
             .is_none_or(|b| s.better_than(b.success_rate_pct, b.procedure_time_s));
-        let wall = self.wall_s();
         if is_best {
+            policy.save(&self.run_dir.join("best.safetensors"))?;
             let b = BestEval {
                 step: self.step,
                 success_rate_pct: s.success_rate_pct,
@@ -648,11 +657,36 @@ impl Learner {
                 path_ratio_pct: s.path_ratio_pct,
                 wall_s: wall,
             };
-            self.sac
-                .save_policy(&self.run_dir.join("best.safetensors"))?;
             let json = serde_json::to_string_pretty(&b).unwrap_or_default();
             rundir::write_atomic(&self.run_dir.join("best_eval.json"), json.as_bytes())?;
             self.best = Some(b);
+        }
+        // The honest one: the best on the validation (training) targets.
+        let is_selected = v.as_ref().is_some_and(|v| {
+            self.selected
+                .as_ref()
+                .is_none_or(|b| v.better_than(b.val_success_rate_pct, b.val_procedure_time_s))
+        });
+        if let Some(v) = v.as_ref().filter(|_| is_selected) {
+            policy.save(&self.run_dir.join("selected.safetensors"))?;
+            self.selected = Some(SelectedEval {
+                step: self.step,
+                val_episodes: v.episodes.len(),
+                val_success_rate_pct: v.success_rate_pct,
+                val_procedure_time_s: v.procedure_time_s,
+                success_rate_pct: s.success_rate_pct,
+                procedure_time_s: s.procedure_time_s,
+                path_ratio_pct: s.path_ratio_pct,
+                wall_s: wall,
+            });
+        }
+        if is_best || is_selected {
+            let sel = Selection {
+                paper: self.best.clone(),
+                validation: self.selected.clone(),
+            };
+            let json = serde_json::to_string_pretty(&sel).unwrap_or_default();
+            rundir::write_atomic(&self.run_dir.join(rundir::SELECTION_JSON), json.as_bytes())?;
         }
         rundir::log_eval(
             &mut self.logs,
@@ -663,6 +697,8 @@ impl Learner {
             self.sac.updates,
             &s,
             is_best,
+            v.as_ref(),
+            is_selected,
         )?;
         if self.cfg.trajectories {
             let hz = self.eval_envs[0].sim().config().control_hz;
@@ -688,8 +724,10 @@ impl Learner {
             success_rate_pct: s.success_rate_pct,
             procedure_time_s: s.procedure_time_s,
             path_ratio_pct: s.path_ratio_pct,
-            eval_wall_s: s.wall_s,
+            eval_wall_s: s.wall_s + v.as_ref().map_or(0.0, |v| v.wall_s),
             best: is_best,
+            val_success_rate_pct: v.as_ref().map(|v| v.success_rate_pct),
+            selected: is_selected,
         }));
         Ok(())
     }
@@ -716,6 +754,7 @@ impl Learner {
             next_eval: self.next_eval,
             next_checkpoint: self.next_checkpoint,
             best: self.best.clone(),
+            selected: self.selected.clone(),
             last_success_rate_pct: self.last_success,
             last_eval_step: self.last_eval_step,
             weights: rel.clone(),
@@ -745,7 +784,8 @@ impl Learner {
             self.evaluate(observer)?;
         }
         self.sac
-            .save_policy(&self.run_dir.join("final.safetensors"))?;
+            .eval_policy()
+            .save(&self.run_dir.join("final.safetensors"))?;
         self.checkpoint()
     }
 
