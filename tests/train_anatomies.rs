@@ -352,7 +352,23 @@ fn csvs_of_older_runs_get_the_anatomy_column_on_resume() {
         format!("{targets_old}\n60,0,lica:test:0,0,60,8.000,4.01,-0.28,0.01,0,0,0.01,0.02,0.03\n"),
     )
     .unwrap();
+    // eval.csv before the validation columns (issue 16): they are appended, empty.
+    let eval_old = rundir::EVAL_HEADER
+        .strip_suffix(&format!(",{}", rundir::VALIDATION_COLUMNS))
+        .unwrap();
+    std::fs::write(
+        dir.join("eval.csv"),
+        format!("{eval_old}\n1,60,10.0,50,2,50.00,8.000,40.00,-0.2,1.0,1\n"),
+    )
+    .unwrap();
     rundir::truncate_after(&dir, 100, "kcl-mt").unwrap();
+    assert_eq!(
+        std::fs::read_to_string(dir.join("eval.csv")).unwrap(),
+        format!(
+            "{}\n1,60,10.0,50,2,50.00,8.000,40.00,-0.2,1.0,1,,,,,\n",
+            rundir::EVAL_HEADER
+        )
+    );
     let t = std::fs::read_to_string(dir.join("train.csv")).unwrap();
     let want = format!("60{},kcl-mt,7,8", ",0".repeat(n - 3));
     assert_eq!(t, format!("{}\n{want}\n", rundir::TRAIN_HEADER));

@@ -458,9 +458,15 @@ pub fn alternating_targets(anatomy: &Anatomy, split: Split) -> Vec<TargetRef> {
                 .collect()
         })
         .collect();
-    let longest = per.iter().map(Vec::len).max().unwrap_or(0);
+    interleave(&per)
+}
+
+/// The items of `lists` taken in turn: the first of each list, then the second of each, …
+/// (shorter lists drop out).
+pub fn interleave<T: Clone>(lists: &[Vec<T>]) -> Vec<T> {
+    let longest = lists.iter().map(Vec::len).max().unwrap_or(0);
     (0..longest)
-        .flat_map(|i| per.iter().filter_map(move |v| v.get(i).cloned()))
+        .flat_map(|i| lists.iter().filter_map(move |v| v.get(i).cloned()))
         .collect()
 }
 

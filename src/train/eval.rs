@@ -18,6 +18,7 @@
 use serde::Serialize;
 
 use super::TrainError;
+use super::anatomies::interleave;
 use crate::anatomy::Split;
 use crate::env::{ACT_DIM, MtEnv, TargetRef, list_targets};
 use crate::rl::Act;
@@ -178,17 +179,10 @@ pub fn validation_schedule(envs: &[MtEnv], n: usize) -> Vec<(usize, TargetRef)> 
                         .collect()
                 })
                 .collect();
-            let longest = lists.iter().map(Vec::len).max().unwrap_or(0);
-            (0..longest)
-                .flat_map(|j| lists.iter().filter_map(move |l| l.get(j).cloned()))
-                .map(|t| (a, t))
-                .collect()
+            interleave(&lists).into_iter().map(|t| (a, t)).collect()
         })
         .collect();
-    let longest = per.iter().map(Vec::len).max().unwrap_or(0);
-    (0..longest)
-        .flat_map(|j| per.iter().filter_map(move |l| l.get(j).cloned()))
-        .collect()
+    interleave(&per)
 }
 
 /// Runs the [`validation_schedule`] of `n` episodes over the training anatomies `envs`

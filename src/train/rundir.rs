@@ -287,7 +287,8 @@ impl Logs {
 /// the step), so the resumed run appends without duplicates; deletes later trajectory files.
 /// A `train.csv` / `eval_targets.csv` of an older mtnav (its header is this one's without
 /// [`ANATOMY_COLUMN`]) gets that column, filled with `anatomy` (the run's one anatomy: older
-/// runs had one).
+/// runs had one). An `eval.csv` without the validation columns ([`VALIDATION_COLUMNS`])
+/// gets them, empty.
 pub fn truncate_after(run_dir: &Path, step: u64, anatomy: &str) -> Result<(), TrainError> {
     for name in [TRAIN_CSV, EVAL_CSV, EVAL_TARGETS_CSV] {
         let p = run_dir.join(name);

@@ -25,8 +25,16 @@
 //! **Resume** (`--resume` after a kill -9): restored from `checkpoint.json` + the files it
 //! names: every network (online and target critics, embedder, target embedder, policy), log α
 //! and Adam's moments; the replay buffer; step, episode, update and evaluation counters and
-//! the update-to-data bookkeeping; wall time; the best evaluation and the next evaluation /
-//! checkpoint steps. The RNG streams are not saved: they are re-seeded from (`seed`, step) at
+//! the update-to-data bookkeeping; wall time; the best evaluation and the validation
+//! selection, and the next evaluation / checkpoint steps. The Polyak-averaged acting networks
+//! (`sac.polyak_policy_tau > 0`) are in the checkpoint's weights.
+//!
+//! **Evaluation and selection.** Every evaluation runs the held-out episodes and the
+//! validation episodes on training targets ([`super::eval::validation_schedule`]) with the
+//! evaluated policy (the averaged one with `polyak_policy_tau > 0`, else the online one).
+//! Two models are kept: `best.safetensors`, the best held-out evaluation (the paper's
+//! selection), and `selected.safetensors`, the best validation (the honest one: chosen
+//! without the held-out targets; `selection.json` holds both with their held-out metrics). The RNG streams are not saved: they are re-seeded from (`seed`, step) at
 //! the start of every session and after every checkpoint, so with `workers = 0` a resumed run
 //! is the uninterrupted run, update for update. The scripted-expert replay (`[expert]`) is
 //! rebuilt, identically, and its build time is added to the wall time of every session. CSV
