@@ -50,6 +50,7 @@ fn options(runs: &Path, out: &Path) -> ReportOptions {
 fn the_validation_selection_ignores_the_held_out_success() {
     use mtnav::report::runs::{EvalPoint, best_index, selected_index};
     let e = |step, held: f64, val: Option<f64>, val_t: Option<f64>| EvalPoint {
+        val_mean_return: val.map(|_| 1.0),
         step,
         episodes: 20,
         success_rate_pct: held,
@@ -68,7 +69,20 @@ fn the_validation_selection_ignores_the_held_out_success() {
     assert_eq!(best_index(&evals), 1);
     assert_eq!(selected_index(&evals), Some(3));
     let old = [e(1, 50.0, None, None), e(2, 60.0, None, None)];
-    assert_eq!(selected_index(&old), None, "no validation columns, no selection");
+    assert_eq!(
+        selected_index(&old),
+        None,
+        "no validation columns, no selection"
+    );
+    // No validation success at all: the higher validation return decides.
+    let mut early = [
+        e(1, 0.0, Some(0.0), None),
+        e(2, 5.0, Some(0.0), None),
+        e(3, 0.0, Some(0.0), None),
+    ];
+    early[1].val_mean_return = Some(-2.0);
+    early[2].val_mean_return = Some(3.0);
+    assert_eq!(selected_index(&early), Some(2));
 }
 
 #[test]

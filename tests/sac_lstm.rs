@@ -304,7 +304,11 @@ fn polyak_averaged_policy_lags_the_online_one_and_is_checkpointed() {
         (flat(&a.embedder), flat(&a.policy))
     };
     assert_eq!(flat(&one.policy), flat(&off.policy));
-    assert_eq!(avg(&one), (flat(&one.embedder), flat(&one.policy)), "tau 1 = online");
+    assert_eq!(
+        avg(&one),
+        (flat(&one.embedder), flat(&one.policy)),
+        "tau 1 = online"
+    );
     let (e, p) = avg(&ema);
     assert_ne!(p, flat(&ema.policy), "the average lags the online policy");
     assert_ne!(e, flat(&ema.embedder), "and the online embedder");
@@ -325,7 +329,11 @@ fn polyak_averaged_policy_lags_the_online_one_and_is_checkpointed() {
     let opath = dir.join("plain.safetensors");
     off.save_checkpoint(&opath).expect("save");
     let mut from_plain = Sac::new(&with(0.05), 2, 1);
-    assert!(from_plain.load_checkpoint(&opath, off.updates).expect("load"));
+    assert!(
+        from_plain
+            .load_checkpoint(&opath, off.updates)
+            .expect("load")
+    );
     assert_eq!(avg(&from_plain), (flat(&off.embedder), flat(&off.policy)));
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -148,7 +148,8 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
     assert!(csv_rows(&run.join("eval.csv")).len() > eval1.len());
 
     // The validation selection: the first evaluation with the highest validation success
-    // (ties: lower validation procedure time), reported with its held-out metrics.
+    // (ties: lower validation procedure time, then higher return), reported with its held-out
+    // metrics.
     let text = std::fs::read_to_string(run.join("eval.csv")).unwrap();
     let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
@@ -158,6 +159,7 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
         (
             num(r, "val_success_rate_pct").unwrap(),
             -num(r, "val_procedure_time_s").unwrap_or(f64::INFINITY),
+            num(r, "val_mean_return").unwrap(),
         )
     };
     let mut want = &evals[0];
@@ -173,10 +175,20 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
     let v = sel.validation.expect("a validation selection");
     assert_eq!(v.step.to_string(), want[col("step")]);
     assert_eq!(Some(v.success_rate_pct), num(want, "success_rate_pct"));
-    assert_eq!(Some(v.val_success_rate_pct), num(want, "val_success_rate_pct"));
-    let last_marked = evals.iter().rev().find(|r| r[col("selected")] == "1").unwrap();
+    assert_eq!(
+        Some(v.val_success_rate_pct),
+        num(want, "val_success_rate_pct")
+    );
+    let last_marked = evals
+        .iter()
+        .rev()
+        .find(|r| r[col("selected")] == "1")
+        .unwrap();
     assert_eq!(last_marked[col("step")], want[col("step")]);
-    assert_eq!(sel.paper, Some(rundir::read_checkpoint(&run).unwrap().best.unwrap()));
+    assert_eq!(
+        sel.paper,
+        Some(rundir::read_checkpoint(&run).unwrap().best.unwrap())
+    );
 
     // The best policy evaluates on the held-out targets.
     let policy = PolicyModel::load(&run.join("best.safetensors")).unwrap();
@@ -235,8 +247,16 @@ fn validation_targets_are_distinct_training_targets_over_both_branches() {
     assert_eq!(
         names,
         [
-            "lica:train:2", "rica:train:2", "lica:train:6", "rica:train:6", "lica:train:10",
-            "rica:train:10", "lica:train:14", "rica:train:14", "lica:train:18", "rica:train:18"
+            "lica:train:2",
+            "rica:train:2",
+            "lica:train:6",
+            "rica:train:6",
+            "lica:train:10",
+            "rica:train:10",
+            "lica:train:14",
+            "rica:train:14",
+            "lica:train:18",
+            "rica:train:18"
         ]
     );
     let heldout = list_targets(env.anatomy(), Split::Test);

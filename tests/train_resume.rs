@@ -146,7 +146,11 @@ fn kill_and_resume_gives_the_same_updates_as_an_uninterrupted_run() {
         assert_eq!(a, b, "{csv} differs after the resume at step {at}");
     }
     // The averaged policy (final, best, selected are averaged ones) resumes exactly too.
-    for f in ["final.safetensors", "best.safetensors", "selected.safetensors"] {
+    for f in [
+        "final.safetensors",
+        "best.safetensors",
+        "selected.safetensors",
+    ] {
         assert_eq!(
             tensors(&whole.join(f)),
             tensors(&killed.join(f)),

@@ -175,7 +175,11 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             r.val_success_rate_pct
                 .map_or(String::new(), |v| format!(", validation {v:.1} %")),
             if r.best { "  (best held-out)" } else { "" },
-            if r.selected { "  (selected on validation)" } else { "" },
+            if r.selected {
+                "  (selected on validation)"
+            } else {
+                ""
+            },
             r.eval_wall_s
         )),
     };

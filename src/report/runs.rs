@@ -35,6 +35,8 @@ pub struct EvalPoint {
     /// runs without validation).
     pub val_success_rate_pct: Option<f64>,
     pub val_procedure_time_s: Option<f64>,
+    /// Mean validation return (the third tie-break of the validation selection).
+    pub val_mean_return: Option<f64>,
 }
 
 /// One evaluation episode (a row of `eval_targets.csv`).
@@ -257,13 +259,14 @@ pub fn read_evals(path: &Path) -> Result<Vec<EvalPoint>, ReportError> {
     let with_val = csv.has("val_success_rate_pct") && csv.has("val_procedure_time_s");
     let mut out = Vec::with_capacity(csv.len());
     for r in csv.rows() {
-        let (val_success_rate_pct, val_procedure_time_s) = if with_val {
+        let (val_success_rate_pct, val_procedure_time_s, val_mean_return) = if with_val {
             (
                 r.opt_f64("val_success_rate_pct")?,
                 r.opt_f64("val_procedure_time_s")?,
+                r.opt_f64("val_mean_return")?,
             )
         } else {
-            (None, None)
+            (None, None, None)
         };
         out.push(EvalPoint {
             step: r.get("step")?,
@@ -273,6 +276,7 @@ pub fn read_evals(path: &Path) -> Result<Vec<EvalPoint>, ReportError> {
             path_ratio_pct: r.f64("path_ratio_pct")?,
             val_success_rate_pct,
             val_procedure_time_s,
+            val_mean_return,
         });
     }
     if out.is_empty() {
@@ -286,29 +290,41 @@ pub fn read_evals(path: &Path) -> Result<Vec<EvalPoint>, ReportError> {
 
 /// The best evaluation by the paper's (and the trainer's) rule.
 pub fn best_index(evals: &[EvalPoint]) -> usize {
-    best_by(evals, |e| Some((e.success_rate_pct, e.procedure_time_s))).unwrap_or(0)
+    best_by(evals, |e| {
+        Some((e.success_rate_pct, e.procedure_time_s, 0.0))
+    })
+    .unwrap_or(0)
 }
 
 /// The evaluation selected on validation by the trainer's rule (highest validation success,
-/// ties: lower validation procedure time, then the earlier one); `None` if no evaluation has
-/// validation metrics.
+/// ties: lower validation procedure time, then higher validation mean return, then the
+/// earlier one); `None` if no evaluation has validation metrics.
 pub fn selected_index(evals: &[EvalPoint]) -> Option<usize> {
     best_by(evals, |e| {
-        e.val_success_rate_pct
-            .map(|s| (s, e.val_procedure_time_s))
+        e.val_success_rate_pct.map(|s| {
+            (
+                s,
+                e.val_procedure_time_s,
+                e.val_mean_return.unwrap_or(f64::NEG_INFINITY),
+            )
+        })
     })
 }
 
-/// The first evaluation with the highest (success rate, −procedure time) of `key`.
-fn best_by(evals: &[EvalPoint], key: impl Fn(&EvalPoint) -> Option<(f64, Option<f64>)>) -> Option<usize> {
+/// The first evaluation with the highest (success rate, −procedure time, return) of `key`.
+fn best_by(
+    evals: &[EvalPoint],
+    key: impl Fn(&EvalPoint) -> Option<(f64, Option<f64>, f64)>,
+) -> Option<usize> {
     let pt = |p: Option<f64>| p.unwrap_or(f64::INFINITY);
-    let mut best: Option<(usize, (f64, Option<f64>))> = None;
+    let mut best: Option<(usize, (f64, Option<f64>, f64))> = None;
     for (i, e) in evals.iter().enumerate() {
         let Some(k) = key(e) else { continue };
         let better = match &best {
             None => true,
             Some((_, b)) if k.0 != b.0 => k.0 > b.0,
-            Some((_, b)) => pt(k.1) < pt(b.1),
+            Some((_, b)) if pt(k.1) != pt(b.1) => pt(k.1) < pt(b.1),
+            Some((_, b)) => k.2 > b.2,
         };
         if better {
             best = Some((i, k));

@@ -841,7 +841,8 @@ impl Sac {
                     with_moments = false;
                 }
                 Err(crate::nn::NnError::MissingTensor { name, .. })
-                    if with_avg && (name.starts_with(AVG_EMBEDDER) || name.starts_with(AVG_POLICY)) =>
+                    if with_avg
+                        && (name.starts_with(AVG_EMBEDDER) || name.starts_with(AVG_POLICY)) =>
                 {
                     with_avg = false;
                 }

@@ -82,6 +82,23 @@ impl EvalSummary {
         let pt = |p: Option<f64>| p.unwrap_or(f64::INFINITY);
         pt(self.procedure_time_s) < pt(procedure_time_s)
     }
+
+    /// [`EvalSummary::better_than`], a full tie broken by the higher mean return (the
+    /// validation selection's rule: early on no validation episode succeeds).
+    pub fn better_or_higher_return(
+        &self,
+        success_rate_pct: f64,
+        procedure_time_s: Option<f64>,
+        mean_return: f64,
+    ) -> bool {
+        let pt = |p: Option<f64>| p.unwrap_or(f64::INFINITY);
+        if self.success_rate_pct != success_rate_pct
+            || pt(self.procedure_time_s) != pt(procedure_time_s)
+        {
+            return self.better_than(success_rate_pct, procedure_time_s);
+        }
+        self.mean_return > mean_return
+    }
 }
 
 /// The 20 held-out targets in evaluation order.
@@ -128,7 +145,15 @@ pub fn evaluate_set<A: Act + Sync + ?Sized>(
             cause: "no held-out (test) targets to evaluate on".into(),
         }));
     }
-    evaluate_plan(policy, envs, &plan, EVAL_SEED, threads, record_trajectories, t0)
+    evaluate_plan(
+        policy,
+        envs,
+        &plan,
+        EVAL_SEED,
+        threads,
+        record_trajectories,
+        t0,
+    )
 }
 
 /// Runs episode `i` of `plan` (anatomy index, target) with reset seed `seed0 + i`.

@@ -90,7 +90,7 @@ pub struct BestEval {
 }
 
 /// The checkpoint with the best validation success (on training targets; ties: the lower
-/// validation procedure time, then the earlier one), with its held-out metrics: the honest
+/// validation procedure time, then the higher validation mean return, then the earlier one), with its held-out metrics: the honest
 /// counterpart of [`BestEval`], whose choice looks at the held-out targets.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SelectedEval {
@@ -99,6 +99,8 @@ pub struct SelectedEval {
     pub val_episodes: usize,
     pub val_success_rate_pct: f64,
     pub val_procedure_time_s: Option<f64>,
+    /// Mean validation return under the training reward.
+    pub val_mean_return: f64,
     /// Held-out success rate (%), procedure time (s) and path ratio (%) of that checkpoint.
     pub success_rate_pct: f64,
     pub procedure_time_s: Option<f64>,

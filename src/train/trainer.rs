@@ -671,9 +671,13 @@ impl Learner {
         }
         // The honest one: the best on the validation (training) targets.
         let is_selected = v.as_ref().is_some_and(|v| {
-            self.selected
-                .as_ref()
-                .is_none_or(|b| v.better_than(b.val_success_rate_pct, b.val_procedure_time_s))
+            self.selected.as_ref().is_none_or(|b| {
+                v.better_or_higher_return(
+                    b.val_success_rate_pct,
+                    b.val_procedure_time_s,
+                    b.val_mean_return,
+                )
+            })
         });
         if let Some(v) = v.as_ref().filter(|_| is_selected) {
             policy.save(&self.run_dir.join("selected.safetensors"))?;
@@ -682,6 +686,7 @@ impl Learner {
                 val_episodes: v.episodes.len(),
                 val_success_rate_pct: v.success_rate_pct,
                 val_procedure_time_s: v.procedure_time_s,
+                val_mean_return: v.mean_return,
                 success_rate_pct: s.success_rate_pct,
                 procedure_time_s: s.procedure_time_s,
                 path_ratio_pct: s.path_ratio_pct,
