@@ -87,6 +87,10 @@ fn quick_config(cfg: &mut TrainConfig) {
     cfg.checkpoint_every = 1_500;
     // A few expert episodes (one is ~1 s of simulation), not the full replay.
     cfg.expert.episodes = cfg.expert.episodes.min(10);
+    // One validation target per branch: the selection still runs, and an evaluation of an
+    // untrained agent (~10 s per 200-step episode, the solver working hard where it pushes
+    // into walls) costs 22 episodes instead of 30.
+    cfg.validation_targets = cfg.validation_targets.min(2);
 }
 
 fn abs(p: &Path) -> anyhow::Result<PathBuf> {
