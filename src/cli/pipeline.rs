@@ -77,7 +77,9 @@ fn quick_config(cfg: &mut TrainConfig) {
     s.total_steps = 3_000;
     s.heatup_steps = 1_000;
     s.eval_every = 1_500;
-    s.eval_episodes = 20;
+    // Half the held-out targets: an untrained agent's 200-step episode costs ~10 s of
+    // simulation (its pushing jams the devices), and .ci/run's Slurm test runs 16 evaluations.
+    s.eval_episodes = 10;
     s.buffer_size = 50_000;
     s.embedder_size = 16;
     s.hidden = vec![32, 32];
@@ -87,9 +89,7 @@ fn quick_config(cfg: &mut TrainConfig) {
     cfg.checkpoint_every = 1_500;
     // A few expert episodes (one is ~1 s of simulation), not the full replay.
     cfg.expert.episodes = cfg.expert.episodes.min(10);
-    // One validation target per branch: the selection still runs, and an evaluation of an
-    // untrained agent (~10 s per 200-step episode, the solver working hard where it pushes
-    // into walls) costs 22 episodes instead of 30.
+    // One validation target per branch: the selection still runs.
     cfg.validation_targets = cfg.validation_targets.min(2);
 }
 

@@ -335,6 +335,12 @@ impl TwistProblem<'_> {
         let n = self.nodes.len();
         assert_eq!(phi.len(), n, "one angle pair per node");
         ws.factored = false;
+        if n == 0 {
+            return TwistReport {
+                converged: true,
+                ..TwistReport::default()
+            };
+        }
         phi[0] = self.proximal;
         if n < 2 {
             return TwistReport {
