@@ -849,15 +849,25 @@ impl Rod {
                 self.fill_trial(ws, nf, scale);
                 let mut tq = std::mem::take(&mut ws.tq);
                 let mut rk = std::mem::take(&mut ws.rest_trial);
+                // Without hidden variables the trial keeps the current rest curvature.
                 let (hidden1, ok1) = match shape.as_mut() {
                     Some(sh) => sh.relax(self, &ws.trial, &ws.normal_force, &mut rk),
-                    None => {
-                        rk.clone_from(&self.rest_kappa);
-                        (0.0, true)
-                    }
+                    None => (0.0, true),
+                };
+                let trial_kappa = if shape.is_some() {
+                    &rk
+                } else {
+                    &self.rest_kappa
                 };
                 let (b1, f1) = self.energy(
-                    &ws.trial, &rk, loads, contact, slip_ref, ws, params, &mut tq,
+                    &ws.trial,
+                    trial_kappa,
+                    loads,
+                    contact,
+                    slip_ref,
+                    ws,
+                    params,
+                    &mut tq,
                 );
                 ws.tq = tq;
                 ws.rest_trial = rk;
