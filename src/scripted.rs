@@ -8,7 +8,10 @@
 //!   catheter does not enter the distal ICA).
 //! - **Steer the J tip.** The tip's bending direction (tip relative to the wire 12 mm
 //!   behind, perpendicular to the wire there) is turned toward the route point
-//!   `look_ahead_mm` further along the centreline path, at up to the speed limit.
+//!   `look_ahead_mm` further along the centreline path, at up to the speed limit. Where that
+//!   point lies in the next branch of the route (a junction ahead), the wire waits while the
+//!   tip is turned away from it (up to `junction_wait` steps), so it does not pass the
+//!   ostium with the tip pointing elsewhere.
 //! - **Back out of wrong turns.** If the wire tip enters a branch off the route, or the path
 //!   length to the target has grown `backoff_mm` beyond the best so far, the wire is pulled
 //!   back `retract_mm` while rotating (always the same way, so retries probe new angles),
@@ -28,6 +31,8 @@ pub struct ScriptedParams {
     pub look_ahead_mm: f64,
     pub backoff_mm: f64,
     pub retract_mm: f64,
+    /// Control steps the wire may wait at a junction for the tip to turn into the branch.
+    pub junction_wait: u32,
 }
 
 impl Default for ScriptedParams {
@@ -39,6 +44,7 @@ impl Default for ScriptedParams {
             look_ahead_mm: 10.0,
             backoff_mm: 10.0,
             retract_mm: 20.0,
+            junction_wait: 8,
         }
     }
 }
@@ -68,6 +74,10 @@ pub struct ScriptedController {
     progress_mm: f64,
     /// Consecutive steps that looked like a wrong turn.
     strikes: u32,
+    /// The J tip's bending direction was more than 0.6 rad off the route at the last
+    /// steering, and for how many steps in a row it has been so at a junction.
+    misaligned: bool,
+    waited: u32,
 }
 
 impl ScriptedController {
@@ -83,6 +93,8 @@ impl ScriptedController {
             retries: 0,
             progress_mm: f64::INFINITY,
             strikes: 0,
+            misaligned: false,
+            waited: 0,
         }
     }
 
@@ -129,7 +141,7 @@ impl ScriptedController {
 
     /// Speeds for [guidewire, catheter] this control step.
     pub fn act(&mut self, anatomy: &Anatomy, sim: &Simulator) -> [Actuation; 2] {
-        let p = &self.params;
+        let p = self.params;
         let vmax = sim.config().max_translation_mm_s;
         let wmax = sim.config().max_rotation_rad_s;
         let tip = sim.tip(DeviceId::Guidewire);
@@ -182,10 +194,18 @@ impl ScriptedController {
                 wire.rotation_rad_s = wmax;
             }
             Phase::Advance => {
-                if lead < p.lead_max_mm || !cath_may_follow {
-                    wire.translation_mm_s = vmax;
-                }
                 wire.rotation_rad_s = self.steer(anatomy, sim, &tip_pos, wmax);
+                if lead < p.lead_max_mm || !cath_may_follow {
+                    let ahead = self.look_ahead(anatomy, &tip_pos, p.look_ahead_mm);
+                    let turned_away =
+                        self.misaligned && anatomy.snap(&ahead).branch != tip_pos.branch;
+                    let wait = turned_away && self.waited < p.junction_wait;
+                    // The count restarts once the tip is aligned or past the junction.
+                    self.waited = if turned_away { self.waited + 1 } else { 0 };
+                    if !wait {
+                        wire.translation_mm_s = vmax;
+                    }
+                }
             }
         }
         let retracting = matches!(self.phase, Phase::Retract { .. });
@@ -200,7 +220,7 @@ impl ScriptedController {
     }
 
     /// Rotation speed turning the wire's J-tip bending direction toward the route ahead.
-    fn steer(&self, anatomy: &Anatomy, sim: &Simulator, tip_pos: &BranchPos, wmax: f64) -> f64 {
+    fn steer(&mut self, anatomy: &Anatomy, sim: &Simulator, tip_pos: &BranchPos, wmax: f64) -> f64 {
         let tip = sim.tip(DeviceId::Guidewire);
         let base = sim.point_from_tip(DeviceId::Guidewire, 12.0);
         let behind = sim.point_from_tip(DeviceId::Guidewire, 14.0);
@@ -220,6 +240,7 @@ impl ScriptedController {
         let angle = bend.cross(&want).dot(&t).atan2(bend.dot(&want)) + offset;
         let angle =
             (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        self.misaligned = angle.abs() > 0.6;
         if angle.abs() < 0.35 {
             return 0.0;
         }

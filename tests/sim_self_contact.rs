@@ -145,19 +145,20 @@ fn a_wire_folding_back_in_a_closed_tube_does_not_pass_through_itself() {
         on.overshoot
     );
     assert!(on.closest >= 0.8 * d, "strands {:.3} mm apart", on.closest);
-    // Measured: up to 1.36x in the steps where the fold forms and moves (the returning tip
-    // runs at the push plus twice the fold's own motion; 1.65x with node-segment pairs),
-    // ~1.1x once it slides steadily.
-    // The bound (1.1x at every step) is not met during the fold; the bound here
-    // catches strands passing through each other, where the tip races ahead many-fold.
+    // Measured: up to 2.30x in the control step where the fold forms (one quasi-static
+    // solve per 5.3 mm step; 1.36x with two per step), ~1.1x once it slides steadily. The
+    // fold is a snap-through: the same push without self-contact also peaks at 2.29x, so
+    // this bound does not tell crossing strands apart (the distance above does); it catches
+    // a tip racing back many-fold (7x, 37 mm per step, before self-contact). The issue's
+    // bound (1.1x at every step) is not met during the fold.
     assert!(
-        on.speed_ratio <= 2.0,
+        on.speed_ratio <= 2.5,
         "tip {:.2} x the commanded speed",
         on.speed_ratio
     );
     // The fold itself is a snap-through (no nearby equilibrium while it forms): those
-    // substeps miss the tolerance even after halving and are counted (88.4 % converge;
-    // 73.8 % with node-segment pairs); once folded, the strands slide on each other in
+    // substeps miss the tolerance even after halving and are counted (96.0 % converge;
+    // 88.4 % with two solves per step, 73.8 % with node-segment pairs); once folded, the strands slide on each other in
     // equilibrium.
     assert!(
         on.converged >= 0.7,

@@ -145,8 +145,8 @@ impl Default for SimConfig {
             control_hz: 7.5,
             max_translation_mm_s: 40.0,
             max_rotation_rad_s: std::f64::consts::PI,
-            substeps: 2,
-            iterations_per_substep: 40,
+            substeps: 1,
+            iterations_per_substep: 120,
             friction: 0.03,
             contact_stiffness_n_per_mm: 50.0,
             axial_stiffness_n: 200.0,
@@ -297,6 +297,11 @@ type Saved = ([f64; 2], [f64; 2], Vec<f64>, Vec<Vec3>, Vec<[f64; 2]>);
 
 /// Length of the ghost edge outside the body that clamps the tangent (mm).
 const GHOST_MM: f64 = 2.0;
+
+/// Deepest self-contact overlap (fraction of the two strands' summed radii) a substep may
+/// end with; deeper means the strands crossed within the step (see
+/// [`rod::Rod::max_self_overlap`]), and the substep is redone as halves.
+const MAX_SELF_OVERLAP: f64 = 0.1;
 
 /// The coaxial guidewire + catheter in one anatomy.
 #[derive(Debug, Clone)]
@@ -498,8 +503,13 @@ impl Simulator {
         stats: &mut StepStats,
     ) -> Result<(), SimError> {
         let before = (depth < self.cfg.max_substep_splits).then(|| self.save());
-        let report = self.substep(v, w, dt, stats.substeps)?;
+        let mut report = self.substep(v, w, dt, stats.substeps)?;
         stats.iterations += report.iterations;
+        // Strands crossed deeper than a tenth of their radii are not an equilibrium of
+        // self-contact (the step carried one into the other): not converged either.
+        if self.rod.max_self_overlap(&self.ws) > MAX_SELF_OVERLAP {
+            report.converged = false;
+        }
         match before {
             Some(saved) if !report.converged => {
                 stats.splits += 1;
@@ -539,7 +549,8 @@ impl Simulator {
         }
         self.s = self.sample();
         let (p, d) = (self.insertion, self.direction);
-        self.rod.x = follow_curve(&old_x, &self.s, p, d);
+        let smooth = smooth_centreline(&old_s, &old_x, SMOOTH_SUBDIVISIONS);
+        self.rod.x = follow_curve(&smooth, &self.s, p, d);
         // Predictor, beyond the old tip: extend along the tip tangent, sliding along the
         // wall where the extension would enter it (edge lengths stay exact).
         let old_tip = old_s.last().copied().unwrap_or(0.0);
@@ -549,7 +560,8 @@ impl Simulator {
             }
             let prev = self.rod.x[j - 1];
             let h = self.s[j] - self.s[j - 1];
-            let mut dir = (self.rod.x[j] - prev).try_normalize(1e-12).unwrap_or(d);
+            let straight = (self.rod.x[j] - prev).try_normalize(1e-12).unwrap_or(d);
+            let mut dir = straight;
             let r = self.contact_radius(self.s[j]);
             for _ in 0..3 {
                 let candidate = prev + dir * h;
@@ -560,6 +572,12 @@ impl Simulator {
                 dir = (candidate - q.normal * q.penetration - prev)
                     .try_normalize(1e-9)
                     .unwrap_or(dir);
+            }
+            // Slide along the wall by at most 60° per node: in a lumen narrower than the
+            // device the projection can point back along the rod (a fold the bending
+            // energy cannot evaluate); the solve then pushes the straight guess out.
+            if dir.dot(&straight) < 0.5 {
+                dir = straight;
             }
             let shift = prev + dir * h - self.rod.x[j];
             for x in &mut self.rod.x[j..] {
@@ -938,6 +956,47 @@ impl Simulator {
             .map(|x| self.lumen.signed_distance(x).0)
             .fold(f64::NEG_INFINITY, f64::max)
     }
+}
+
+/// Pieces per edge of the predictor's smoothed centreline ([`smooth_centreline`]).
+const SMOOTH_SUBDIVISIONS: usize = 4;
+
+/// The sampled centreline `x` (arc coordinates `arcs`) refined into `pieces` per edge along
+/// the cubic Hermite curve through its nodes (tangents from central differences in arc
+/// length), keeping nodes 0 and 1 (the insertion line) as they are. Sliding nodes placed on
+/// this curve instead of the polyline do not cut the chords of a curved wall: on a wall of
+/// radius R the chord of an edge h dips h²/8R into it (0.2 mm for 4 mm edges on R = 10 mm).
+fn smooth_centreline(arcs: &[f64], x: &[Vec3], pieces: usize) -> Vec<Vec3> {
+    let n = x.len();
+    if n < 4 || pieces < 2 {
+        return x.to_vec();
+    }
+    let tangent = |k: usize| -> Vec3 {
+        let (a, b) = (k.saturating_sub(1).max(1), (k + 1).min(n - 1));
+        let ds = arcs[b] - arcs[a];
+        if ds > 0.0 {
+            (x[b] - x[a]) / ds
+        } else {
+            Vec3::zeros()
+        }
+    };
+    let mut out = Vec::with_capacity(2 + (n - 2) * pieces);
+    out.extend_from_slice(&x[..2]);
+    for k in 1..n - 1 {
+        let h = arcs[k + 1] - arcs[k];
+        let (m0, m1) = (tangent(k) * h, tangent(k + 1) * h);
+        for i in 1..=pieces {
+            let t = i as f64 / pieces as f64;
+            let (t2, t3) = (t * t, t * t * t);
+            out.push(
+                x[k] * (2.0 * t3 - 3.0 * t2 + 1.0)
+                    + m0 * (t3 - 2.0 * t2 + t)
+                    + x[k + 1] * (-2.0 * t3 + 3.0 * t2)
+                    + m1 * (t3 - t2),
+            );
+        }
+    }
+    out
 }
 
 /// New node positions for arc coordinates `arcs` that keep every edge at its rest length
@@ -1342,4 +1401,38 @@ fn transport(u: &Vec3, from: &Vec3, to: &Vec3) -> Vec3 {
     // Rodrigues' rotation by the angle between from and to.
     let r = u * c + k.cross(u) * s + k * k.dot(u) * (1.0 - c);
     (r - to * to.dot(&r)).normalize()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Nodes 4 mm apart on a circle of radius 10 mm (as the body against a bend): the
+    /// predictor's smoothed centreline stays on the circle where the polyline's chords dip
+    /// h²/8R = 0.2 mm inside it.
+    #[test]
+    fn smoothed_centreline_follows_a_bend_the_chords_cut() {
+        let (r, h) = (10.0, 4.0);
+        let n = 12;
+        let mut arcs = vec![-1.0, 0.0];
+        let mut x = vec![Vec3::new(0.0, -1.0, 0.0), Vec3::zeros()];
+        for k in 1..n {
+            let s = k as f64 * h;
+            let phi = s / r;
+            arcs.push(s);
+            x.push(Vec3::new(r - r * phi.cos(), r * phi.sin(), 0.0));
+        }
+        let off_circle = |p: &Vec3| ((p - Vec3::new(r, 0.0, 0.0)).norm() - r).abs();
+        let smooth = smooth_centreline(&arcs, &x, SMOOTH_SUBDIVISIONS);
+        assert_eq!(smooth.len(), 2 + (x.len() - 2) * SMOOTH_SUBDIVISIONS);
+        // Away from the ends, where the tangents are one-sided.
+        let inner = &smooth[2 + 2 * SMOOTH_SUBDIVISIONS..smooth.len() - 2 * SMOOTH_SUBDIVISIONS];
+        let worst = inner.iter().map(off_circle).fold(0.0, f64::max);
+        let chord_mid = off_circle(&((x[5] + x[6]) * 0.5));
+        assert!(chord_mid > 0.19, "chord midpoint {chord_mid} mm inside");
+        assert!(
+            worst < 0.02,
+            "smoothed centreline {worst} mm off the circle"
+        );
+    }
 }

@@ -571,6 +571,23 @@ impl Rod {
     /// Overlap (mm) of a self-contact pair at positions `x`, the closest points' parameters
     /// (s on segment a, t on segment b) and the unit direction from b's point to a's.
     #[inline]
+    /// The deepest overlap of two self-contact segments at the current positions, as a
+    /// fraction of their summed radii (≤ 0 when none touch). Penalty contact only resists
+    /// overlap it sees: a solve that moved one strand a large part of its diameter into
+    /// another (one too large a step) can settle with them crossed, which the caller must
+    /// not accept as an equilibrium.
+    pub fn max_self_overlap(&self, ws: &Workspace) -> f64 {
+        ws.pairs
+            .iter()
+            .map(|p| {
+                let (pen, ..) = self.self_overlap(&self.x, p);
+                let r = self.radius[p.a].max(self.radius[p.a + 1])
+                    + self.radius[p.b].max(self.radius[p.b + 1]);
+                pen / r
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
     fn self_overlap(&self, x: &[Vec3], p: &SelfPair) -> (f64, f64, f64, Vec3) {
         let (a, b) = (p.a, p.b);
         let (s, t, v) = segment_segment(&x[a], &x[a + 1], &x[b], &x[b + 1]);
