@@ -206,7 +206,7 @@ fn substeps_along_a_navigation_reach_the_force_tolerance() {
 /// open loop with a 10× tighter force tolerance, move the wire tip along the same path (within
 /// 1 mm at every step).
 #[test]
-#[ignore = "fails today (issue 13 open): the replay at 1e-4 N leaves the 1e-3 N path by 0.01-0.6 mm in the first steps and by 93 mm at the end; a 1e-3 N residual on the free J tip (lateral stiffness ~EI/L^3 = 4e-4 N/mm) still allows mm of tip error"]
+#[ignore = "fails today (issue 13 open): the replay at 1e-4 N leaves the 1e-3 N path by 61 mm by step 135 of 153; a 1e-3 N residual on the free J tip (lateral stiffness ~EI/L^3 = 4e-4 N/mm) still allows mm of tip error"]
 fn a_navigation_replayed_at_a_tighter_tolerance_follows_the_same_tip_path() {
     let (a, mut sim) = kcl();
     let (actions, tips, _) = expert_navigation(&a, &mut sim, "lica");
