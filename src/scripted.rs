@@ -74,9 +74,8 @@ pub struct ScriptedController {
     progress_mm: f64,
     /// Consecutive steps that looked like a wrong turn.
     strikes: u32,
-    /// The J tip's bending direction was more than 0.6 rad off the route at the last
-    /// steering, and for how many steps in a row it has been so at a junction.
-    misaligned: bool,
+    /// Steps in a row the J tip has been turned more than 0.6 rad away from the branch of
+    /// a junction ahead.
     waited: u32,
 }
 
@@ -93,7 +92,6 @@ impl ScriptedController {
             retries: 0,
             progress_mm: f64::INFINITY,
             strikes: 0,
-            misaligned: false,
             waited: 0,
         }
     }
@@ -194,11 +192,15 @@ impl ScriptedController {
                 wire.rotation_rad_s = wmax;
             }
             Phase::Advance => {
-                wire.rotation_rad_s = self.steer(anatomy, sim, &tip_pos, wmax);
+                let ahead = self.look_ahead(anatomy, &tip_pos, p.look_ahead_mm);
+                let aim = self.aim_error(sim, &ahead);
+                wire.rotation_rad_s = match aim {
+                    Some(a) if a.abs() >= 0.35 => (a * sim.config().control_hz).clamp(-wmax, wmax),
+                    _ => 0.0,
+                };
                 if lead < p.lead_max_mm || !cath_may_follow {
-                    let ahead = self.look_ahead(anatomy, &tip_pos, p.look_ahead_mm);
-                    let turned_away =
-                        self.misaligned && anatomy.snap(&ahead).branch != tip_pos.branch;
+                    let turned_away = aim.is_some_and(|a| a.abs() > 0.6)
+                        && anatomy.snap(&ahead).branch != tip_pos.branch;
                     let wait = turned_away && self.waited < p.junction_wait;
                     // The count restarts once the tip is aligned or past the junction.
                     self.waited = if turned_away { self.waited + 1 } else { 0 };
@@ -219,33 +221,26 @@ impl ScriptedController {
         [wire, cath]
     }
 
-    /// Rotation speed turning the wire's J-tip bending direction toward the route ahead.
-    fn steer(&mut self, anatomy: &Anatomy, sim: &Simulator, tip_pos: &BranchPos, wmax: f64) -> f64 {
+    /// Signed angle (rad, in (−π, π]) from the wire's J-tip bending direction to the route
+    /// point `ahead`, about the wire 12 mm behind the tip (None where either direction is
+    /// undefined). Turning the device by it at up to the speed limit steers the tip; within
+    /// ±0.35 rad the expert does not turn.
+    fn aim_error(&self, sim: &Simulator, ahead: &Vec3) -> Option<f64> {
         let tip = sim.tip(DeviceId::Guidewire);
         let base = sim.point_from_tip(DeviceId::Guidewire, 12.0);
         let behind = sim.point_from_tip(DeviceId::Guidewire, 14.0);
-        let Some(t) = (base - behind).try_normalize(1e-9) else {
-            return 0.0;
-        };
-        let ahead = self.look_ahead(anatomy, tip_pos, self.params.look_ahead_mm);
+        let t = (base - behind).try_normalize(1e-9)?;
         let perp = |v: Vec3| (v - t * t.dot(&v)).try_normalize(1e-9);
-        let (Some(bend), Some(want)) = (perp(tip - base), perp(ahead - base)) else {
-            return 0.0;
-        };
+        let (bend, want) = (perp(tip - base)?, perp(ahead - base)?);
         // Signed angle from `bend` to `want` about t; rotating the device by +θ turns its
         // bending direction by +θ about the tangent (right-handed). After back-outs the aim
         // is offset by ±0.5, ±1.0, … rad in turn, so a retry never repeats the failed approach.
         let mag = 0.5 * self.retries.div_ceil(2) as f64;
         let offset = if self.retries % 2 == 1 { mag } else { -mag };
         let angle = bend.cross(&want).dot(&t).atan2(bend.dot(&want)) + offset;
-        let angle =
-            (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-        self.misaligned = angle.abs() > 0.6;
-        if angle.abs() < 0.35 {
-            return 0.0;
-        }
-        let hz = sim.config().control_hz;
-        (angle * hz).clamp(-wmax, wmax)
+        Some(
+            (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI,
+        )
     }
 }
 

@@ -158,8 +158,8 @@ fn a_wire_folding_back_in_a_closed_tube_does_not_pass_through_itself() {
     );
     // The fold itself is a snap-through (no nearby equilibrium while it forms): those
     // substeps miss the tolerance even after halving and are counted (96.0 % converge;
-    // 88.4 % with two solves per step, 73.8 % with node-segment pairs); once folded, the strands slide on each other in
-    // equilibrium.
+    // 88.4 % with two solves per step, 73.8 % with node-segment pairs); once folded, the
+    // strands slide on each other in equilibrium.
     assert!(
         on.converged >= 0.7,
         "{:.1} % converged",

@@ -568,9 +568,6 @@ impl Rod {
         e
     }
 
-    /// Overlap (mm) of a self-contact pair at positions `x`, the closest points' parameters
-    /// (s on segment a, t on segment b) and the unit direction from b's point to a's.
-    #[inline]
     /// The deepest overlap of two self-contact segments at the current positions, as a
     /// fraction of their summed radii (≤ 0 when none touch). Penalty contact only resists
     /// overlap it sees: a solve that moved one strand a large part of its diameter into
@@ -579,22 +576,26 @@ impl Rod {
     pub fn max_self_overlap(&self, ws: &Workspace) -> f64 {
         ws.pairs
             .iter()
-            .map(|p| {
-                let (pen, ..) = self.self_overlap(&self.x, p);
-                let r = self.radius[p.a].max(self.radius[p.a + 1])
-                    + self.radius[p.b].max(self.radius[p.b + 1]);
-                pen / r
-            })
+            .map(|p| self.self_overlap(&self.x, p).0 / self.pair_radius(p))
             .fold(f64::NEG_INFINITY, f64::max)
     }
 
+    /// Summed outer radii of a self-contact pair's segments (mm).
+    #[inline]
+    fn pair_radius(&self, p: &SelfPair) -> f64 {
+        let seg = |a: usize| self.radius[a].max(self.radius[a + 1]);
+        seg(p.a) + seg(p.b)
+    }
+
+    /// Overlap (mm) of a self-contact pair at positions `x`, the closest points' parameters
+    /// (s on segment a, t on segment b) and the unit direction from b's point to a's.
+    #[inline]
     fn self_overlap(&self, x: &[Vec3], p: &SelfPair) -> (f64, f64, f64, Vec3) {
         let (a, b) = (p.a, p.b);
         let (s, t, v) = segment_segment(&x[a], &x[a + 1], &x[b], &x[b + 1]);
         let d = v.norm();
-        let r = self.radius[a].max(self.radius[a + 1]) + self.radius[b].max(self.radius[b + 1]);
         let n = if d > 1e-12 { v / d } else { Vec3::zeros() };
-        (r - d, s, t, n)
+        (self.pair_radius(p) - d, s, t, n)
     }
 
     /// Lists the self-contact candidates at the current positions into `ws.pairs`: segments
