@@ -49,6 +49,27 @@ impl Default for ScriptedParams {
     }
 }
 
+impl ScriptedParams {
+    /// The parameters of attempt `attempt` at one target: the defaults first, then the
+    /// look-ahead drawn from 8–14 mm and the retraction from 15–30 mm (seeded by `attempt`,
+    /// so reproducible). The expert's branch entry is sensitive to small differences of
+    /// state (e.g. its rotation snapped to the recording studio's ±24° per step), so a retry
+    /// should not repeat the failed approach exactly.
+    pub fn varied(attempt: u32) -> Self {
+        use rand::{Rng, SeedableRng};
+        let d = ScriptedParams::default();
+        if attempt == 0 {
+            return d;
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(0x5eed_0000 + attempt as u64);
+        ScriptedParams {
+            look_ahead_mm: rng.random_range(8.0..14.0),
+            retract_mm: rng.random_range(15.0..30.0),
+            ..d
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     Advance,

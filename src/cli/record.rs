@@ -70,7 +70,12 @@ pub fn record(a: &RecordArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Scripted demonstrations: up to 3 attempts per target; an unsuccessful one is discarded.
+/// Attempts of the scripted demonstrator per target before it is skipped; each uses other
+/// expert parameters ([`crate::scripted::ScriptedParams::varied`]).
+const AUTO_ATTEMPTS: u32 = 8;
+
+/// Scripted demonstrations: up to [`AUTO_ATTEMPTS`] attempts per target; an unsuccessful one
+/// is discarded.
 fn record_auto(mut session: Session, count: usize) -> anyhow::Result<()> {
     let bar = ProgressBar::new(count as u64);
     bar.set_style(
@@ -87,13 +92,17 @@ fn record_auto(mut session: Session, count: usize) -> anyhow::Result<()> {
         let target = session.target().clone();
         bar.set_message(format!("target {target}"));
         let mut done = false;
-        for _attempt in 0..3 {
-            match record::auto::drive_one(&mut session)? {
+        for attempt in 0..AUTO_ATTEMPTS {
+            match record::auto::drive_one(&mut session, attempt)? {
                 Outcome::Reached => {
                     let path = session.keep()?;
                     let steps = demo::read_demo(&path).map(|d| d.summary.steps).unwrap_or(0);
                     bar.suspend(|| {
-                        outln!("  {target}: reached in {steps} steps -> {}", path.display())
+                        outln!(
+                            "  {target}: reached in {steps} steps (attempt {}) -> {}",
+                            attempt + 1,
+                            path.display()
+                        )
                     })?;
                     kept += 1;
                     bar.inc(1);
@@ -101,7 +110,12 @@ fn record_auto(mut session: Session, count: usize) -> anyhow::Result<()> {
                     break;
                 }
                 other => {
-                    bar.suspend(|| outln!("  {target}: {other:?}; discarded, retrying"))?;
+                    bar.suspend(|| {
+                        outln!(
+                            "  {target}: {other:?} (attempt {}); discarded, retrying",
+                            attempt + 1
+                        )
+                    })?;
                     session.discard()?;
                 }
             }
@@ -116,7 +130,7 @@ fn record_auto(mut session: Session, count: usize) -> anyhow::Result<()> {
     outln!("{kept} scripted demonstration(s) kept")?;
     if !skipped.is_empty() {
         outln!(
-            "not reached after 3 attempts (skipped): {}",
+            "not reached after {AUTO_ATTEMPTS} attempts (skipped): {}",
             skipped.join(", ")
         )?;
     }

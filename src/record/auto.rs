@@ -7,11 +7,12 @@ use crate::scripted::{ScriptedController, ScriptedParams};
 
 use super::session::{Outcome, RecordError, Session};
 
-/// One scripted attempt on the session's current target: steps until the episode ends.
-pub fn drive_one(session: &mut Session) -> Result<Outcome, RecordError> {
+/// One scripted attempt on the session's current target with the expert's parameters of
+/// attempt number `attempt` ([`ScriptedParams::varied`]): steps until the episode ends.
+pub fn drive_one(session: &mut Session, attempt: u32) -> Result<Outcome, RecordError> {
     let anatomy = session.env().anatomy().clone();
     let (_, target) = session.target().resolve(&anatomy)?;
-    let mut ctl = ScriptedController::new(&anatomy, target.pos, ScriptedParams::default());
+    let mut ctl = ScriptedController::new(&anatomy, target.pos, ScriptedParams::varied(attempt));
     loop {
         if let Some(o) = session.outcome() {
             return Ok(o.clone());
