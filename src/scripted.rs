@@ -363,3 +363,31 @@ pub fn run_episode_observed(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn varied_parameters_start_at_the_defaults_and_stay_in_their_ranges() {
+        let d = ScriptedParams::default();
+        let first = ScriptedParams::varied(0);
+        assert_eq!(
+            (first.look_ahead_mm, first.retract_mm),
+            (d.look_ahead_mm, d.retract_mm)
+        );
+        let draws: Vec<_> = (1..8).map(ScriptedParams::varied).collect();
+        for p in &draws {
+            assert!((8.0..14.0).contains(&p.look_ahead_mm), "{p:?}");
+            assert!((15.0..30.0).contains(&p.retract_mm), "{p:?}");
+            assert_eq!(p.junction_wait, d.junction_wait);
+        }
+        // Reproducible, and no two attempts alike.
+        assert_eq!(ScriptedParams::varied(3).look_ahead_mm, draws[2].look_ahead_mm);
+        for (i, a) in draws.iter().enumerate() {
+            for b in &draws[i + 1..] {
+                assert_ne!(a.look_ahead_mm, b.look_ahead_mm);
+            }
+        }
+    }
+}
