@@ -1,0 +1,106 @@
+//! How robust the scripted expert is on the env config's anatomy: drives it to a branch's
+//! targets with its speeds either continuous (as in `mtnav sim bench` and the training's
+//! expert replay) or snapped to the 81-action set (as `mtnav record --auto` records them),
+//! optionally with Gaussian noise on the first actions and with the parameters of a given
+//! retry attempt (`ScriptedParams::varied`), and prints how many episodes reached.
+//!
+//! `cargo run --release --example expert_robustness -- [snap|cont] [lica|rica] [train|test]
+//! [--attempt K] [--noise SD --noise-steps N --seeds S]`
+//!
+//! Without noise every target of the split is driven once (training targets: every other
+//! one, as `record` visits them). With noise, seed s drives every fourth target starting at
+//! s mod 4 (5 per seed), the noise drawn from s.
+
+use std::path::Path;
+
+use mtnav::anatomy::{Split, Vec3};
+use mtnav::env::{MtEnv, list_targets};
+use mtnav::scripted::{ScriptedController, ScriptedParams};
+use rand::{Rng, SeedableRng};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let flag = |name: &str, default: f64| -> Result<f64, String> {
+        match args.iter().position(|a| a == name) {
+            Some(i) => args
+                .get(i + 1)
+                .ok_or(format!("{name} needs a value"))?
+                .parse()
+                .map_err(|e| format!("{name}: {e}")),
+            None => Ok(default),
+        }
+    };
+    let snap = args.first().is_none_or(|s| s == "snap");
+    let branch = args.get(1).cloned().unwrap_or_else(|| "lica".into());
+    let split = if args.get(2).is_none_or(|s| s == "train") {
+        Split::Train
+    } else {
+        Split::Test
+    };
+    let attempt = flag("--attempt", 0.0)? as u32;
+    let noise = flag("--noise", 0.0)?;
+    let noise_steps = flag("--noise-steps", 20.0)? as usize;
+    let seeds = if noise > 0.0 {
+        flag("--seeds", 8.0)? as u64
+    } else {
+        1
+    };
+    let mut env = MtEnv::load(Path::new("configs/env.toml"))?;
+    let anatomy = env.anatomy().clone();
+    let limits = env.sim().config().clone();
+    let (mut reached, mut episodes) = (0, 0);
+    for seed in 0..seeds {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        for t in list_targets(&anatomy, split) {
+            let picked = if noise > 0.0 {
+                t.index % 4 == (seed % 4) as usize
+            } else {
+                split == Split::Test || t.index % 2 == 0
+            };
+            if !t.to_string().starts_with(&branch) || !picked {
+                continue;
+            }
+            env.reset_to(&t, seed)?;
+            let (_, target) = t.resolve(&anatomy)?;
+            let mut ctl =
+                ScriptedController::new(&anatomy, target.pos, ScriptedParams::varied(attempt));
+            let mut steps = 0;
+            let info = loop {
+                let act = ctl.act(&anatomy, env.sim());
+                let mut a = [
+                    act[0].translation_mm_s / limits.max_translation_mm_s,
+                    act[0].rotation_rad_s / limits.max_rotation_rad_s,
+                    act[1].translation_mm_s / limits.max_translation_mm_s,
+                    act[1].rotation_rad_s / limits.max_rotation_rad_s,
+                ];
+                if noise > 0.0 && steps < noise_steps {
+                    for x in a.iter_mut() {
+                        let e: f64 = noise * rng.sample::<f64, _>(rand_distr::StandardNormal);
+                        *x = (*x + e).clamp(-1.0, 1.0);
+                    }
+                }
+                if snap {
+                    a = mtnav::demo::action(mtnav::demo::nearest(&a));
+                }
+                let tr = env.step_checked(&a)?;
+                steps += 1;
+                if tr.terminated || tr.truncated {
+                    break tr.info;
+                }
+            };
+            episodes += 1;
+            reached += info.success as usize;
+            let tip = Vec3::from(info.guidewire_tip);
+            println!(
+                "{t} seed {seed}: {} in {steps} steps, ends in {}",
+                if info.success { "reached" } else { "not reached" },
+                anatomy.branches[anatomy.snap(&tip).branch].name
+            );
+        }
+    }
+    println!(
+        "{} expert, {branch} {split:?}, attempt {attempt}, noise {noise} on the first {noise_steps} actions: {reached}/{episodes} reached",
+        if snap { "snapped" } else { "continuous" }
+    );
+    Ok(())
+}
