@@ -5,7 +5,9 @@
 //! retry attempt (`ScriptedParams::varied`), and prints how many episodes reached.
 //!
 //! `cargo run --release --example expert_robustness -- [snap|cont] [lica|rica] [train|test]
-//! [--attempt K] [--noise SD --noise-steps N --seeds S]`
+//! [--attempt K] [--noise SD --noise-steps N --seeds S] [--lead-min MM --lead-max MM
+//! --look-ahead MM --retract MM --backoff MM --junction-wait STEPS]` (the last six override
+//! the attempt's parameters)
 //!
 //! Without noise every target of the split is driven once (training targets: every other
 //! one, as `record` visits them). With noise, seed s drives every fourth target starting at
@@ -45,6 +47,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     } else {
         1
     };
+    let mut params = ScriptedParams::varied(attempt);
+    params.lead_min_mm = flag("--lead-min", params.lead_min_mm)?;
+    params.lead_max_mm = flag("--lead-max", params.lead_max_mm)?;
+    params.look_ahead_mm = flag("--look-ahead", params.look_ahead_mm)?;
+    params.retract_mm = flag("--retract", params.retract_mm)?;
+    params.backoff_mm = flag("--backoff", params.backoff_mm)?;
+    params.junction_wait = flag("--junction-wait", params.junction_wait as f64)? as u32;
     let mut env = MtEnv::load(Path::new("configs/env.toml"))?;
     let anatomy = env.anatomy().clone();
     let limits = env.sim().config().clone();
@@ -62,8 +71,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             env.reset_to(&t, seed)?;
             let (_, target) = t.resolve(&anatomy)?;
-            let mut ctl =
-                ScriptedController::new(&anatomy, target.pos, ScriptedParams::varied(attempt));
+            let mut ctl = ScriptedController::new(&anatomy, target.pos, params);
             let mut steps = 0;
             let info = loop {
                 let act = ctl.act(&anatomy, env.sim());
@@ -93,13 +101,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let tip = Vec3::from(info.guidewire_tip);
             println!(
                 "{t} seed {seed}: {} in {steps} steps, ends in {}",
-                if info.success { "reached" } else { "not reached" },
+                if info.success {
+                    "reached"
+                } else {
+                    "not reached"
+                },
                 anatomy.branches[anatomy.snap(&tip).branch].name
             );
         }
     }
     println!(
-        "{} expert, {branch} {split:?}, attempt {attempt}, noise {noise} on the first {noise_steps} actions: {reached}/{episodes} reached",
+        "{} expert, {branch} {split:?}, attempt {attempt}, noise {noise} on the first {noise_steps} actions: {reached}/{episodes} reached ({params:?})",
         if snap { "snapped" } else { "continuous" }
     );
     Ok(())
