@@ -56,7 +56,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     params.junction_wait = flag("--junction-wait", params.junction_wait as f64)? as u32;
     let mut env = MtEnv::load(Path::new("configs/env.toml"))?;
     let anatomy = env.anatomy().clone();
-    let limits = env.sim().config().clone();
     let (mut reached, mut episodes) = (0, 0);
     for seed in 0..seeds {
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
@@ -74,13 +73,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut ctl = ScriptedController::new(&anatomy, target.pos, params);
             let mut steps = 0;
             let info = loop {
-                let act = ctl.act(&anatomy, env.sim());
-                let mut a = [
-                    act[0].translation_mm_s / limits.max_translation_mm_s,
-                    act[0].rotation_rad_s / limits.max_rotation_rad_s,
-                    act[1].translation_mm_s / limits.max_translation_mm_s,
-                    act[1].rotation_rad_s / limits.max_rotation_rad_s,
-                ];
+                let mut a = ctl.act_normalised(&anatomy, env.sim());
                 if noise > 0.0 && steps < noise_steps {
                     for x in a.iter_mut() {
                         let e: f64 = noise * rng.sample::<f64, _>(rand_distr::StandardNormal);

@@ -23,7 +23,7 @@ use crate::anatomy::{Anatomy, BranchPos, DistanceField, Vec3};
 use crate::sim::{Actuation, DeviceId, Simulator};
 
 /// Tuning of the scripted expert (mm, rad/s).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScriptedParams {
     pub lead_max_mm: f64,
     pub lead_min_mm: f64,
@@ -242,6 +242,19 @@ impl ScriptedController {
         [wire, cath]
     }
 
+    /// [`Self::act`] as the environment's normalised action `[gw_trans, gw_rot, cath_trans,
+    /// cath_rot]` (each speed over its limit in the simulator's config, in [−1, 1]).
+    pub fn act_normalised(&mut self, anatomy: &Anatomy, sim: &Simulator) -> [f64; 4] {
+        let act = self.act(anatomy, sim);
+        let cfg = sim.config();
+        [
+            act[0].translation_mm_s / cfg.max_translation_mm_s,
+            act[0].rotation_rad_s / cfg.max_rotation_rad_s,
+            act[1].translation_mm_s / cfg.max_translation_mm_s,
+            act[1].rotation_rad_s / cfg.max_rotation_rad_s,
+        ]
+    }
+
     /// Signed angle (rad, in (−π, π]) from the wire's J-tip bending direction to the route
     /// point `ahead`, about the wire 12 mm behind the tip (None where either direction is
     /// undefined). Turning the device by it at up to the speed limit steers the tip; within
@@ -319,7 +332,6 @@ pub fn run_episode_observed(
     let anatomy = env.anatomy().clone();
     let (_, t) = target.resolve(&anatomy)?;
     let mut ctl = ScriptedController::new(&anatomy, t.pos, ScriptedParams::default());
-    let limits = env.sim().config().clone();
     let tips = |env: &crate::env::MtEnv| {
         [
             env.sim().tip(DeviceId::Guidewire),
@@ -335,14 +347,7 @@ pub fn run_episode_observed(
         terminated: false,
     };
     loop {
-        let act = ctl.act(&anatomy, env.sim());
-        let a = [
-            act[0].translation_mm_s / limits.max_translation_mm_s,
-            act[0].rotation_rad_s / limits.max_rotation_rad_s,
-            act[1].translation_mm_s / limits.max_translation_mm_s,
-            act[1].rotation_rad_s / limits.max_rotation_rad_s,
-        ]
-        .map(|x| {
+        let a = ctl.act_normalised(&anatomy, env.sim()).map(|x| {
             let e: f64 = if noise > 0.0 {
                 noise * rng.sample::<f64, _>(rand_distr::StandardNormal)
             } else {
@@ -371,11 +376,7 @@ mod tests {
     #[test]
     fn varied_parameters_start_at_the_defaults_and_stay_in_their_ranges() {
         let d = ScriptedParams::default();
-        let first = ScriptedParams::varied(0);
-        assert_eq!(
-            (first.look_ahead_mm, first.retract_mm),
-            (d.look_ahead_mm, d.retract_mm)
-        );
+        assert_eq!(ScriptedParams::varied(0), d);
         let draws: Vec<_> = (1..8).map(ScriptedParams::varied).collect();
         for p in &draws {
             assert!((8.0..14.0).contains(&p.look_ahead_mm), "{p:?}");
@@ -383,7 +384,10 @@ mod tests {
             assert_eq!(p.junction_wait, d.junction_wait);
         }
         // Reproducible, and no two attempts alike.
-        assert_eq!(ScriptedParams::varied(3).look_ahead_mm, draws[2].look_ahead_mm);
+        assert_eq!(
+            ScriptedParams::varied(3).look_ahead_mm,
+            draws[2].look_ahead_mm
+        );
         for (i, a) in draws.iter().enumerate() {
             for b in &draws[i + 1..] {
                 assert_ne!(a.look_ahead_mm, b.look_ahead_mm);

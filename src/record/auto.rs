@@ -17,15 +17,7 @@ pub fn drive_one(session: &mut Session, attempt: u32) -> Result<Outcome, RecordE
         if let Some(o) = session.outcome() {
             return Ok(o.clone());
         }
-        let sim = session.env().sim();
-        let cfg = sim.config();
-        let act = ctl.act(&anatomy, sim);
-        let a = [
-            act[0].translation_mm_s / cfg.max_translation_mm_s,
-            act[0].rotation_rad_s / cfg.max_rotation_rad_s,
-            act[1].translation_mm_s / cfg.max_translation_mm_s,
-            act[1].rotation_rad_s / cfg.max_rotation_rad_s,
-        ];
+        let a = ctl.act_normalised(&anatomy, session.env().sim());
         let id: ActionId = nearest(&a);
         session.step(id)?;
     }
