@@ -6,7 +6,7 @@
 //!
 //! `cargo run --release --example expert_robustness -- [snap|cont] [lica|rica] [train|test]
 //! [--attempt K] [--noise SD --noise-steps N --seeds S] [--lead-min MM --lead-max MM
-//! --look-ahead MM --retract MM --backoff MM --junction-wait STEPS]` (the last six override
+//! --look-ahead MM --retract MM --backoff MM --junction-wait STEPS --cath-off MM --pull-back-loops 0|1]` (the last eight override
 //! the attempt's parameters)
 //!
 //! Without noise every target of the split is driven once (training targets: every other
@@ -54,6 +54,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     params.retract_mm = flag("--retract", params.retract_mm)?;
     params.backoff_mm = flag("--backoff", params.backoff_mm)?;
     params.junction_wait = flag("--junction-wait", params.junction_wait as f64)? as u32;
+    params.catheter_off_mm = flag("--cath-off", params.catheter_off_mm)?;
+    params.pull_back_loops = flag("--pull-back-loops", params.pull_back_loops as u8 as f64)? > 0.0;
     let mut env = MtEnv::load(Path::new("configs/env.toml"))?;
     let anatomy = env.anatomy().clone();
     let (mut reached, mut episodes) = (0, 0);

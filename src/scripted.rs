@@ -33,6 +33,16 @@ pub struct ScriptedParams {
     pub retract_mm: f64,
     /// Control steps the wire may wait at a junction for the tip to turn into the branch.
     pub junction_wait: u32,
+    /// A catheter tip in a branch off the route backs out once it is this far (mm of path)
+    /// beyond its best position (0 = at once). Riding the outer wall of the arch, the
+    /// catheter's shaped tip dips a few millimetres into each ostium it passes (the left
+    /// subclavian's on the way to the LCCA); backing out at once kept it there, 40–60 mm
+    /// behind the wire, which then could not enter the LCCA without support.
+    pub catheter_off_mm: f64,
+    /// Pull a wire that has turned back out of the catheter (its tip farther from the
+    /// target than the catheter's: a loop in the arch) back to 5 mm ahead of the catheter
+    /// tip, instead of pushing the loop on.
+    pub pull_back_loops: bool,
 }
 
 impl Default for ScriptedParams {
@@ -45,6 +55,8 @@ impl Default for ScriptedParams {
             backoff_mm: 10.0,
             retract_mm: 20.0,
             junction_wait: 8,
+            catheter_off_mm: 10.0,
+            pull_back_loops: true,
         }
     }
 }
@@ -98,6 +110,8 @@ pub struct ScriptedController {
     /// Steps in a row the J tip has been turned more than 0.6 rad away from the branch of
     /// a junction ahead.
     waited: u32,
+    /// The catheter tip's best path length to the target so far (mm).
+    cath_best_mm: f64,
 }
 
 impl ScriptedController {
@@ -114,6 +128,7 @@ impl ScriptedController {
             progress_mm: f64::INFINITY,
             strikes: 0,
             waited: 0,
+            cath_best_mm: f64::INFINITY,
         }
     }
 
@@ -170,12 +185,21 @@ impl ScriptedController {
         let lw = sim.inserted(DeviceId::Guidewire);
         let lc = sim.inserted(DeviceId::Catheter);
         let lead = lw - lc;
+        let cath_pos = anatomy.snap(&sim.tip(DeviceId::Catheter));
+        let cath_path = self.field.path_length(&anatomy.branches, &cath_pos);
+        // The wire has left the catheter and turned back (its tip farther from the target
+        // than the catheter's, a loop in the arch): pull it back to the catheter tip.
+        let looped = p.pull_back_loops && lead > 15.0 && path > cath_path + 5.0;
 
         if let Phase::Retract { until_mm } = self.phase {
             if lw <= until_mm {
                 self.phase = Phase::Advance;
                 self.best_path_mm = path;
             }
+        } else if looped {
+            self.strikes = 0;
+            self.phase = Phase::Retract { until_mm: lc + 5.0 };
+            self.retries += 1;
         } else if off_route || path > self.best_path_mm + p.backoff_mm {
             // Two steps in a row, so one flicker of the snapped position at a branch ostium
             // does not start a retry.
@@ -200,9 +224,9 @@ impl ScriptedController {
         // The catheter follows the wire while both tips are on the route and the catheter is
         // far enough from the target; off the route it backs out. The wire leads by
         // lead_min..lead_max, or further while the catheter cannot follow.
-        let cath_pos = anatomy.snap(&sim.tip(DeviceId::Catheter));
-        let cath_path = self.field.path_length(&anatomy.branches, &cath_pos);
-        let cath_off = !self.route.contains(&cath_pos.branch);
+        self.cath_best_mm = self.cath_best_mm.min(cath_path);
+        let cath_off = !self.route.contains(&cath_pos.branch)
+            && cath_path > self.cath_best_mm + p.catheter_off_mm;
         let cath_may_follow = !cath_off && !off_route && cath_path > p.catheter_stop_mm;
         let mut wire = Actuation::default();
         let mut cath = Actuation::default();
