@@ -5,7 +5,7 @@
 //! retry attempt (`ScriptedParams::varied`), and prints how many episodes reached.
 //!
 //! `cargo run --release --example expert_robustness -- [snap|cont] [lica|rica] [train|test]
-//! [--attempt K] [--noise SD --noise-steps N --seeds S] [--lead-min MM --lead-max MM
+//! [--env FILE] [--attempt K] [--noise SD --noise-steps N --seeds S] [--lead-min MM --lead-max MM
 //! --look-ahead MM --retract MM --backoff MM --junction-wait STEPS --cath-off MM --pull-back-loops 0|1]` (the last eight override
 //! the attempt's parameters)
 //!
@@ -56,7 +56,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     params.junction_wait = flag("--junction-wait", params.junction_wait as f64)? as u32;
     params.catheter_off_mm = flag("--cath-off", params.catheter_off_mm)?;
     params.pull_back_loops = flag("--pull-back-loops", params.pull_back_loops as u8 as f64)? > 0.0;
-    let mut env = MtEnv::load(Path::new("configs/env.toml"))?;
+    let env_path = match args.iter().position(|a| a == "--env") {
+        Some(i) => args.get(i + 1).ok_or("--env needs a value")?.clone(),
+        None => "configs/env.toml".into(),
+    };
+    let mut env = MtEnv::load(Path::new(&env_path))?;
     let anatomy = env.anatomy().clone();
     let (mut reached, mut episodes) = (0, 0);
     for seed in 0..seeds {

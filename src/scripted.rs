@@ -110,8 +110,10 @@ pub struct ScriptedController {
     /// Steps in a row the J tip has been turned more than 0.6 rad away from the branch of
     /// a junction ahead.
     waited: u32,
-    /// The catheter tip's best path length to the target so far (mm).
+    /// The catheter tip's best path length to the target so far (mm), and the catheter's
+    /// inserted length when it was reached (mm).
     cath_best_mm: f64,
+    cath_best_at_mm: f64,
 }
 
 impl ScriptedController {
@@ -129,6 +131,7 @@ impl ScriptedController {
             strikes: 0,
             waited: 0,
             cath_best_mm: f64::INFINITY,
+            cath_best_at_mm: 0.0,
         }
     }
 
@@ -224,9 +227,15 @@ impl ScriptedController {
         // The catheter follows the wire while both tips are on the route and the catheter is
         // far enough from the target; off the route it backs out. The wire leads by
         // lead_min..lead_max, or further while the catheter cannot follow.
-        self.cath_best_mm = self.cath_best_mm.min(cath_path);
+        if cath_path < self.cath_best_mm - 1.0 {
+            self.cath_best_mm = cath_path;
+            self.cath_best_at_mm = lc;
+        }
+        // Off the route: deeper than `catheter_off_mm` beyond its best, or pushed 30 mm
+        // further without its tip getting on (wedged in an ostium, its body buckling).
         let cath_off = !self.route.contains(&cath_pos.branch)
-            && cath_path > self.cath_best_mm + p.catheter_off_mm;
+            && (cath_path > self.cath_best_mm + p.catheter_off_mm
+                || lc > self.cath_best_at_mm + 30.0);
         let cath_may_follow = !cath_off && !off_route && cath_path > p.catheter_stop_mm;
         let mut wire = Actuation::default();
         let mut cath = Actuation::default();
