@@ -50,29 +50,35 @@ fn loaded_tips(node_spacing_mm: f64) -> (f64, f64, f64, usize) {
 
 #[test]
 fn tip_force_does_not_depend_on_the_node_spacing() {
-    let (gw1, cath1, wall1, n1) = loaded_tips(1.0);
-    let (gw2, cath2, wall2, n2) = loaded_tips(0.5);
-    eprintln!(
-        "node spacing 1 mm ({n1} nodes): guidewire tip {gw1:.4} N, catheter tip {cath1:.4} N, wall {wall1:.4} N; \
-         0.5 mm ({n2} nodes): {gw2:.4} N, {cath2:.4} N, {wall2:.4} N"
-    );
-    assert!(
-        n2 > n1 * 3 / 2,
-        "halving the spacing should about double the nodes ({n1} -> {n2})"
-    );
-    for (name, a, b) in [
-        ("guidewire tip", gw1, gw2),
-        ("catheter tip", cath1, cath2),
-        ("whole wall", wall1, wall2),
-    ] {
-        assert!(
-            a > 0.01,
-            "{name}: the straightened tip must press on the wall ({a} N)"
+    // 1 mm against 0.5 mm, and the shipped spacing against half of it.
+    let shipped = SimConfig::load(Path::new("configs/sim.toml"))
+        .unwrap()
+        .node_spacing_mm;
+    for (h1, h2) in [(1.0, 0.5), (shipped, 0.5 * shipped)] {
+        let (gw1, cath1, wall1, n1) = loaded_tips(h1);
+        let (gw2, cath2, wall2, n2) = loaded_tips(h2);
+        eprintln!(
+            "node spacing {h1} mm ({n1} nodes): guidewire tip {gw1:.4} N, catheter tip {cath1:.4} N, wall {wall1:.4} N; \
+             {h2} mm ({n2} nodes): {gw2:.4} N, {cath2:.4} N, {wall2:.4} N"
         );
         assert!(
-            (b - a).abs() <= 0.1 * a,
-            "{name} force {a} N at 1 mm vs {b} N at 0.5 mm"
+            n2 > n1 * 3 / 2,
+            "halving the spacing should about double the nodes ({n1} -> {n2})"
         );
+        for (name, a, b) in [
+            ("guidewire tip", gw1, gw2),
+            ("catheter tip", cath1, cath2),
+            ("whole wall", wall1, wall2),
+        ] {
+            assert!(
+                a > 0.01,
+                "{name}: the straightened tip must press on the wall ({a} N)"
+            );
+            assert!(
+                (b - a).abs() <= 0.1 * a,
+                "{name} force {a} N at {h1} mm vs {b} N at {h2} mm"
+            );
+        }
     }
 }
 
