@@ -1071,10 +1071,23 @@ fn interpolate(arcs: &[f64], x: &[Vec3], s: f64, insertion: Vec3, direction: Vec
             .unwrap_or(direction);
         return x[n - 1] + t * (s - arcs[n - 1]);
     }
-    let k = arcs.partition_point(|&a| a <= s).clamp(1, n - 1);
-    let (a, b) = (arcs[k - 1], arcs[k]);
-    let t = if b > a { (s - a) / (b - a) } else { 0.0 };
+    let (k, t) = bracket(arcs, s);
     x[k - 1] * (1.0 - t) + x[k] * t
+}
+
+/// The segment (k − 1, k) of the sorted arc coordinates `arcs` (≥ 2 of them) holding `s`,
+/// and the fraction t ∈ [0, 1] of the way along it.
+fn bracket(arcs: &[f64], s: f64) -> (usize, f64) {
+    let k = arcs.partition_point(|&a| a <= s).clamp(1, arcs.len() - 1);
+    let (a, b) = (arcs[k - 1], arcs[k]);
+    (
+        k,
+        if b > a {
+            ((s - a) / (b - a)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        },
+    )
 }
 
 /// The devices' twist as the hidden variables of the position solve ([`rod::RestShape`]):
@@ -1374,9 +1387,7 @@ fn interpolate_scalar(arcs: &[f64], value: impl Fn(usize) -> f64, s: f64) -> f64
     if s >= arcs[n - 1] {
         return value(n - 1);
     }
-    let k = arcs.partition_point(|&a| a <= s).clamp(1, n - 1);
-    let (a, b) = (arcs[k - 1], arcs[k]);
-    let t = if b > a { (s - a) / (b - a) } else { 0.0 };
+    let (k, t) = bracket(arcs, s);
     value(k - 1) * (1.0 - t) + value(k) * t
 }
 
