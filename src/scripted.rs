@@ -15,7 +15,9 @@
 //! - **Back out of wrong turns.** If the wire tip enters a branch off the route, or the path
 //!   length to the target has grown `backoff_mm` beyond the best so far, the wire is pulled
 //!   back `retract_mm` while rotating (always the same way, so retries probe new angles),
-//!   then advances again. A catheter whose tip leaves the route backs out too.
+//!   then advances again. A catheter whose tip goes into a branch off the route backs out
+//!   too, once it is `catheter_off_mm` deep or wedged (its tip dips into each ostium it
+//!   rides past), and a wire that has looped back out of the catheter is pulled back to it.
 //!
 //! Actions are continuous speeds here; the recording studio maps them to its discrete set.
 
@@ -39,9 +41,9 @@ pub struct ScriptedParams {
     /// subclavian's on the way to the LCCA); backing out at once kept it there, 40–60 mm
     /// behind the wire, which then could not enter the LCCA without support.
     pub catheter_off_mm: f64,
-    /// Pull a wire that has turned back out of the catheter (its tip farther from the
-    /// target than the catheter's: a loop in the arch) back to 5 mm ahead of the catheter
-    /// tip, instead of pushing the loop on.
+    /// Pull a wire that has turned back out of the catheter (its tip more than 5 mm of path
+    /// farther from the target than the catheter's: a loop in the arch) back to 5 mm ahead
+    /// of the catheter tip, instead of pushing the loop on.
     pub pull_back_loops: bool,
 }
 
@@ -90,6 +92,15 @@ enum Phase {
         until_mm: f64,
     },
 }
+
+/// A wire leading the catheter by more than `LOOP_LEAD_MM` whose tip is `LOOP_MARGIN_MM` of
+/// path farther from the target than the catheter's has looped back out of it; it is
+/// pulled back to `LOOP_MARGIN_MM` ahead of the catheter tip (mm).
+const LOOP_LEAD_MM: f64 = 15.0;
+const LOOP_MARGIN_MM: f64 = 5.0;
+/// A catheter in an off-route branch pushed this much further (mm) since its tip last got
+/// nearer the target is wedged there and backs out.
+const WEDGED_PUSH_MM: f64 = 30.0;
 
 /// The scripted expert for one target.
 #[derive(Debug, Clone)]
@@ -190,9 +201,8 @@ impl ScriptedController {
         let lead = lw - lc;
         let cath_pos = anatomy.snap(&sim.tip(DeviceId::Catheter));
         let cath_path = self.field.path_length(&anatomy.branches, &cath_pos);
-        // The wire has left the catheter and turned back (its tip farther from the target
-        // than the catheter's, a loop in the arch): pull it back to the catheter tip.
-        let looped = p.pull_back_loops && lead > 15.0 && path > cath_path + 5.0;
+        // The wire has left the catheter and turned back (a loop in the arch).
+        let looped = p.pull_back_loops && lead > LOOP_LEAD_MM && path > cath_path + LOOP_MARGIN_MM;
 
         if let Phase::Retract { until_mm } = self.phase {
             if lw <= until_mm {
@@ -200,19 +210,13 @@ impl ScriptedController {
                 self.best_path_mm = path;
             }
         } else if looped {
-            self.strikes = 0;
-            self.phase = Phase::Retract { until_mm: lc + 5.0 };
-            self.retries += 1;
+            self.retract_until(lc + LOOP_MARGIN_MM);
         } else if off_route || path > self.best_path_mm + p.backoff_mm {
             // Two steps in a row, so one flicker of the snapped position at a branch ostium
             // does not start a retry.
             self.strikes += 1;
             if self.strikes >= 2 {
-                self.strikes = 0;
-                self.phase = Phase::Retract {
-                    until_mm: (lw - p.retract_mm).max(0.0),
-                };
-                self.retries += 1;
+                self.retract_until((lw - p.retract_mm).max(0.0));
             }
         } else {
             self.strikes = 0;
@@ -227,15 +231,18 @@ impl ScriptedController {
         // The catheter follows the wire while both tips are on the route and the catheter is
         // far enough from the target; off the route it backs out. The wire leads by
         // lead_min..lead_max, or further while the catheter cannot follow.
+        // A new best counts when it is 1 mm better, so the inserted length it was reached at
+        // marks real progress, not the tip's jitter.
         if cath_path < self.cath_best_mm - 1.0 {
             self.cath_best_mm = cath_path;
             self.cath_best_at_mm = lc;
         }
-        // Off the route: deeper than `catheter_off_mm` beyond its best, or pushed 30 mm
-        // further without its tip getting on (wedged in an ostium, its body buckling).
+        // Off the route: deeper than `catheter_off_mm` beyond its best, or pushed
+        // WEDGED_PUSH_MM further without its tip getting on (wedged in an ostium, its body
+        // buckling).
         let cath_off = !self.route.contains(&cath_pos.branch)
             && (cath_path > self.cath_best_mm + p.catheter_off_mm
-                || lc > self.cath_best_at_mm + 30.0);
+                || lc > self.cath_best_at_mm + WEDGED_PUSH_MM);
         let cath_may_follow = !cath_off && !off_route && cath_path > p.catheter_stop_mm;
         let mut wire = Actuation::default();
         let mut cath = Actuation::default();
@@ -286,6 +293,14 @@ impl ScriptedController {
             act[1].translation_mm_s / cfg.max_translation_mm_s,
             act[1].rotation_rad_s / cfg.max_rotation_rad_s,
         ]
+    }
+
+    /// Starts pulling the wire back until its inserted length is `until_mm`, as a new retry
+    /// (the next approach aims at a new angle).
+    fn retract_until(&mut self, until_mm: f64) {
+        self.strikes = 0;
+        self.phase = Phase::Retract { until_mm };
+        self.retries += 1;
     }
 
     /// Signed angle (rad, in (−π, π]) from the wire's J-tip bending direction to the route
