@@ -63,6 +63,10 @@ pub struct SimConfig {
     /// A substep's equilibrium is accepted when no free node has a net force above this (N).
     #[serde(default = "default_force_tolerance")]
     pub force_tolerance_n: f64,
+    /// And when the Newton step from it moves no node more than this (mm; 0 = the force
+    /// test alone), see [`rod::SolverParams::step_tolerance`].
+    #[serde(default)]
+    pub step_tolerance_mm: f64,
     /// Width of the smoothed onset of the wall penalty (mm; 0 = plain penalty), see
     /// [`rod::Contact::energy`].
     #[serde(default)]
@@ -151,6 +155,7 @@ impl Default for SimConfig {
             contact_stiffness_n_per_mm: 50.0,
             axial_stiffness_n: 200.0,
             force_tolerance_n: default_force_tolerance(),
+            step_tolerance_mm: 0.0,
             contact_smoothing_mm: 0.05,
             wall_blend_mm: 0.25,
             max_substep_splits: default_splits(),
@@ -182,6 +187,7 @@ impl SimConfig {
             ),
             ("axial_stiffness_n", cfg.axial_stiffness_n, true),
             ("force_tolerance_n", cfg.force_tolerance_n, true),
+            ("step_tolerance_mm", cfg.step_tolerance_mm, false),
             ("contact_smoothing_mm", cfg.contact_smoothing_mm, false),
             ("wall_blend_mm", cfg.wall_blend_mm, false),
             ("initial_insertion_mm", cfg.initial_insertion_mm, false),
@@ -345,6 +351,7 @@ impl Simulator {
             max_iterations: cfg.iterations_per_substep,
             force_tolerance: cfg.force_tolerance_n,
             max_step: 0.5,
+            step_tolerance: cfg.step_tolerance_mm,
         };
         // The devices enter through a sheath on the centreline, aligned with the vessel: the
         // centreline point nearest the configured insertion point, along the centreline

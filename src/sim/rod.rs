@@ -236,6 +236,11 @@ pub struct SolverParams {
     pub force_tolerance: f64,
     /// Largest node displacement per iteration (mm): keeps contact linearisation valid.
     pub max_step: f64,
+    /// Also converged only when the Newton step from the final iterate moves no node more
+    /// than this (mm; 0 = force test only): an estimate of the remaining position error,
+    /// which a force tolerance alone leaves large along soft modes (a free J tip: lateral
+    /// stiffness ~4e-4 N/mm, so 1e-3 N allows ~2 mm).
+    pub step_tolerance: f64,
 }
 
 impl Default for SolverParams {
@@ -245,6 +250,7 @@ impl Default for SolverParams {
             max_iterations: 50,
             force_tolerance: 1e-6,
             max_step: 0.5,
+            step_tolerance: 0.0,
         }
     }
 }
@@ -797,12 +803,17 @@ impl Rod {
             if !residual.is_finite() {
                 return Err(SolveError::NonFinite { iteration: it });
             }
-            if residual < params.force_tolerance && rest_ok {
+            let force_met = residual < params.force_tolerance && rest_ok;
+            if force_met && params.step_tolerance <= 0.0 {
                 return Ok(SolveReport {
                     iterations: it,
                     residual_force: residual,
                     converged: true,
                 });
+            }
+            if force_met {
+                // The step test needs the undamped Newton step.
+                lambda = 1e-9;
             }
             tq_valid = false;
             // The energy at the current iterate: the accepted trial's, with the new friction
@@ -851,6 +862,13 @@ impl Rod {
                     .fold(0.0, f64::max);
                 if !biggest.is_finite() {
                     return Err(SolveError::NonFinite { iteration: it });
+                }
+                if force_met && biggest <= params.step_tolerance {
+                    return Ok(SolveReport {
+                        iterations: it,
+                        residual_force: residual,
+                        converged: true,
+                    });
                 }
                 let scale = if biggest > params.max_step {
                     params.max_step / biggest
