@@ -38,6 +38,9 @@ struct Push {
     /// Largest reach of a node's surface beyond the wall (mm) and tip force (N).
     excursion: f64,
     tip_force: f64,
+    /// Smallest axial component (+z, along the tube) of a wire edge's direction at the end:
+    /// below 0 some of the wire runs back towards the insertion (a fold or loop).
+    min_axial: f64,
 }
 
 /// The guidewire pushed `steps` control steps at 40 mm/s into a 60 mm closed tube of
@@ -83,7 +86,14 @@ fn push_into(length: usize, radius: f64, self_contact: bool, steps: usize) -> Pu
         tip_force = tip_force.max(sim.contact_forces().max_tip());
         assert!(sim.nodes().iter().all(|x| x.iter().all(|v| v.is_finite())));
     }
+    let x = sim.nodes();
+    let min_axial = x
+        .windows(2)
+        .filter_map(|w| (w[1] - w[0]).try_normalize(1e-9))
+        .map(|t| t.z)
+        .fold(f64::INFINITY, f64::min);
     Push {
+        min_axial,
         closest,
         speed_ratio: ratio,
         converged: conv as f64 / subs as f64,
@@ -94,30 +104,34 @@ fn push_into(length: usize, radius: f64, self_contact: bool, steps: usize) -> Pu
 }
 
 /// Prolapse: the J tip stops at the closed end of a wide (10 mm) vessel and the wire pushed
-/// on buckles into a loop beside it. Stable: no error, no NaN, every surface inside the wall,
-/// the substeps in equilibrium — but NOT the strands: at 117–122 mm inserted the J tip's last
-/// segment lies across its own loop (0.05 mm between the axes, then apart again from
-/// 127 mm). A crossing is a local equilibrium of the segment–segment penalty (the segments
-/// on either side of the crossed one push the tip segment both ways), so once the tip is
-/// across, self-contact holds it there; what puts it across is not yet found (not the tip
-/// predictor: keeping its extension off the strands changed nothing). Ignored until then:
-/// `cargo test --release --test sim_self_contact -- --ignored --nocapture`.
+/// on buckles into a loop beside it (part of it runs back towards the insertion). Stable: no
+/// error, no NaN, strands apart, every surface inside the wall, the substeps in equilibrium,
+/// the tip never racing ahead. Measured 2026-12-19 (1.5 mm nodes): 58 mm past the end,
+/// strands >= 0.936 mm (1.05 d), surface 0.035 mm inside the wall, tip force <= 0.049 N,
+/// tip <= 1.10x the commanded step, 100 % converged; the same at 0.75, 1.0 and 2.0 mm nodes
+/// except the tip speed (1.38x at 0.75 mm, 1.08x at 1.0 mm). When this test was written
+/// (commit 7a85150) the J tip lay across its own loop here (0.05 mm apart at 117-122 mm).
 #[test]
-#[ignore = "the J tip crosses its own loop at 117-122 mm (0.05 mm apart); see the doc comment"]
 fn a_prolapsing_wire_buckles_into_a_stable_loop() {
     let d = 0.89;
     let p = push_into(80, 5.0, true, 24);
     eprintln!(
-        "prolapse: {:.0} mm pushed past the end, strands >= {:.3} mm ({:.2} d), surface <= {:.3} mm beyond the wall, tip force <= {:.3} N, tip <= {:.2} x commanded, {:.1} % converged",
+        "prolapse: {:.0} mm pushed past the end, strands >= {:.3} mm ({:.2} d), surface <= {:.3} mm beyond the wall, tip force <= {:.3} N, tip <= {:.2} x commanded, {:.1} % converged, min axial direction {:.2}",
         p.overshoot,
         p.closest,
         p.closest / d,
         p.excursion,
         p.tip_force,
         p.speed_ratio,
-        100.0 * p.converged
+        100.0 * p.converged,
+        p.min_axial
     );
     assert!(p.overshoot > 40.0, "{} mm past the end", p.overshoot);
+    assert!(
+        p.min_axial < -0.5,
+        "no loop: every wire edge points along the tube (min axial {:.2})",
+        p.min_axial
+    );
     assert!(p.closest >= 0.8 * d, "strands {:.3} mm apart", p.closest);
     assert!(
         p.excursion <= 0.2,
@@ -125,6 +139,11 @@ fn a_prolapsing_wire_buckles_into_a_stable_loop() {
         p.excursion
     );
     assert!(p.converged >= 0.9, "{:.1} % converged", 100.0 * p.converged);
+    assert!(
+        p.speed_ratio <= 1.5,
+        "tip {:.2} x the commanded speed",
+        p.speed_ratio
+    );
 }
 
 #[test]
