@@ -6,8 +6,8 @@
 //!
 //! `cargo run --release --example expert_robustness -- [snap|cont] [lica|rica] [train|test]
 //! [--env FILE] [--attempt K] [--noise SD --noise-steps N --seeds S] [--lead-min MM --lead-max MM
-//! --look-ahead MM --retract MM --backoff MM --junction-wait STEPS --cath-off MM --pull-back-loops 0|1]` (the last eight override
-//! the attempt's parameters)
+//! --look-ahead MM --retract MM --backoff MM --junction-wait STEPS --cath-off MM --pull-back-loops 0|1] [--trace]` (the last eight
+//! override the attempt's parameters; --trace prints the devices every 10 steps)
 //!
 //! Without noise every target of the split is driven once (training targets: every other
 //! one, as `record` visits them). With noise, seed s drives every fourth target starting at
@@ -18,6 +18,7 @@ use std::path::Path;
 use mtnav::anatomy::{Split, Vec3};
 use mtnav::env::{MtEnv, list_targets};
 use mtnav::scripted::{ScriptedController, ScriptedParams};
+use mtnav::sim::DeviceId;
 use rand::{Rng, SeedableRng};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -60,6 +61,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Some(i) => args.get(i + 1).ok_or("--env needs a value")?.clone(),
         None => "configs/env.toml".into(),
     };
+    let trace = args.iter().any(|a| a == "--trace");
     let mut env = MtEnv::load(Path::new(&env_path))?;
     let anatomy = env.anatomy().clone();
     let (mut reached, mut episodes) = (0, 0);
@@ -91,6 +93,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
                 let tr = env.step_checked(&a)?;
                 steps += 1;
+                if trace && steps % 10 == 0 {
+                    let sim = env.sim();
+                    let name = |d| {
+                        let p = sim.tip(d);
+                        let q = anatomy.snap(&p);
+                        format!("{} @{:.0}", anatomy.branches[q.branch].name, p.z)
+                    };
+                    println!(
+                        "  step {steps}: wire {:.0} mm in, tip {}; catheter {:.0} mm in, tip {}; action {:?}",
+                        sim.inserted(DeviceId::Guidewire),
+                        name(DeviceId::Guidewire),
+                        sim.inserted(DeviceId::Catheter),
+                        name(DeviceId::Catheter),
+                        a.map(|x| (x * 100.0).round() / 100.0)
+                    );
+                }
                 if tr.terminated || tr.truncated {
                     break tr.info;
                 }
