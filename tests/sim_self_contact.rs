@@ -164,9 +164,10 @@ fn a_wire_folding_back_in_a_closed_tube_does_not_pass_through_itself() {
         on.overshoot
     );
     assert!(on.closest >= 0.8 * d, "strands {:.3} mm apart", on.closest);
-    // Measured: up to 2.30x in the control step where the fold forms (one quasi-static
-    // solve per 5.3 mm step; 1.36x with two per step), ~1.1x once it slides steadily. The
-    // fold is a snap-through: the same push without self-contact also peaks at 2.29x, so
+    // Measured: up to 2.28x in the control step where the fold forms, ~1.1x once it slides
+    // steadily. The fold is a snap-through, a jump of the equilibrium of a fixed size, not a
+    // rate: with 2, 4 and 8 solves per 5.3 mm step (1.5 mm nodes, 2026-12-19) the peak is
+    // 2.25x, 2.25x and 2.55x. The same push without self-contact also peaks at 2.28x, so
     // this bound does not tell crossing strands apart (the distance above does); it catches
     // a tip racing back many-fold (7x, 37 mm per step, before self-contact). The issue's
     // bound (1.1x at every step) is not met during the fold.
