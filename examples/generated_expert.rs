@@ -3,8 +3,9 @@
 //! held-out target (10 LICA + 10 RICA); prints one line per anatomy (reached / 20, mean
 //! steps, where the failures ended) and the totals per type.
 //!
-//! `cargo run --release --example generated_expert -- [SEEDS] [FIRST_SEED] [EVERY]` (default
-//! 5, 0, 1; EVERY = k drives only every k-th held-out target of each side, for a quick look)
+//! `cargo run --release --example generated_expert -- [SEEDS] [FIRST_SEED] [EVERY]
+//! [--aim-past-ostium]` (default 5, 0, 1; EVERY = k drives only every k-th held-out target of
+//! each side, for a quick look; the flag sets `ScriptedParams::aim_past_ostium`)
 
 use std::path::Path;
 use std::sync::Arc;
@@ -17,7 +18,12 @@ use mtnav::lumen::Lumen;
 use mtnav::sim::{DeviceConfig, SimConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let mut args = std::env::args().skip(1);
+    let all: Vec<String> = std::env::args().skip(1).collect();
+    let params = mtnav::scripted::ScriptedParams {
+        aim_past_ostium: all.iter().any(|a| a == "--aim-past-ostium"),
+        ..Default::default()
+    };
+    let mut args = all.into_iter().filter(|a| !a.starts_with("--"));
     let seeds: u64 = args.next().map_or(Ok(5), |s| s.parse())?;
     let first: u64 = args.next().map_or(Ok(0), |s| s.parse())?;
     let every: usize = args.next().map_or(Ok(1), |s| s.parse())?;
@@ -48,7 +54,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .filter(|t| t.index % every.max(1) == (seed as usize) % every.max(1))
                 .collect();
             for t in &targets {
-                let ep = mtnav::scripted::run_episode(&mut env, t, 0)?;
+                let ep =
+                    mtnav::scripted::run_episode_with(&mut env, t, 0, 0.0, params, &mut |_| {})?;
                 if ep.info.success {
                     ok += 1;
                     steps += ep.info.steps;

@@ -45,6 +45,13 @@ pub struct ScriptedParams {
     /// farther from the target than the catheter's: a loop in the arch) back to 5 mm ahead
     /// of the catheter tip, instead of pushing the loop on.
     pub pull_back_loops: bool,
+    /// At a junction ahead, aim the J tip at the route's next branch `look_ahead_mm` past
+    /// the point where its centreline leaves the parent's lumen (its ostium), instead of at
+    /// the route point `look_ahead_mm` ahead: in a wide arch (30–40 mm) the centreline
+    /// look-ahead lies in the middle of the aorta, below an ostium the wire rides past on
+    /// the outer wall. Only after [`OSTIUM_AIM_AFTER`] back-outs without progress. Off by
+    /// default (the shipped demos, models and runs use the centreline aim).
+    pub aim_past_ostium: bool,
 }
 
 impl Default for ScriptedParams {
@@ -59,6 +66,7 @@ impl Default for ScriptedParams {
             junction_wait: 8,
             catheter_off_mm: 10.0,
             pull_back_loops: true,
+            aim_past_ostium: false,
         }
     }
 }
@@ -102,6 +110,12 @@ const LOOP_MARGIN_MM: f64 = 5.0;
 /// nearer the target is wedged there and backs out.
 const WEDGED_PUSH_MM: f64 = 30.0;
 
+/// With `aim_past_ostium`, the back-outs (without progress) after which the J tip aims past
+/// the ostium; the first approaches aim along the centreline as without it. (Alternating
+/// the two aims in series of two back-outs reached 181 instead of 186 of 200 generated
+/// targets, `examples/generated_expert.rs`.)
+const OSTIUM_AIM_AFTER: u32 = 2;
+
 /// The scripted expert for one target.
 #[derive(Debug, Clone)]
 pub struct ScriptedController {
@@ -125,13 +139,61 @@ pub struct ScriptedController {
     /// inserted length when it was reached (mm).
     cath_best_mm: f64,
     cath_best_at_mm: f64,
+    /// With `aim_past_ostium`: for each branch of the route after the first, its aim point
+    /// past the ostium (mm).
+    ostium_aims: Vec<(usize, Vec3)>,
+}
+
+/// The point `beyond` mm (of centreline arc) past where branch `child`'s centreline leaves
+/// the lumen of `parent` (its first point, walking from the end at the junction, farther
+/// from every parent segment than the parent's radius there), or the child's far end.
+fn past_ostium(anatomy: &Anatomy, parent: usize, child: usize, beyond: f64) -> Vec3 {
+    let (pb, cb) = (&anatomy.branches[parent], &anatomy.branches[child]);
+    // Distance from p to the parent's centreline minus the parent's radius there (mm).
+    let clearance = |p: &Vec3| {
+        (0..pb.segments())
+            .map(|k| {
+                let (a, b) = (pb.points[k], pb.points[k + 1]);
+                let ab = b - a;
+                let t = ((p - a).dot(&ab) / ab.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+                (p - (a + ab * t)).norm() - (pb.radii[k] * (1.0 - t) + pb.radii[k + 1] * t)
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let n = cb.points.len();
+    let forward = clearance(&cb.points[0]) <= clearance(&cb.points[n - 1]);
+    let order: Vec<usize> = if forward {
+        (0..n).collect()
+    } else {
+        (0..n).rev().collect()
+    };
+    let exit = order
+        .iter()
+        .copied()
+        .find(|&i| clearance(&cb.points[i]) > 0.0)
+        .unwrap_or(order[n - 1]);
+    let s = if forward {
+        cb.arc[exit] + beyond
+    } else {
+        cb.arc[exit] - beyond
+    };
+    anatomy.position(&cb.at_arc(child, s))
 }
 
 impl ScriptedController {
     /// A controller heading for `target` (a centreline position).
     pub fn new(anatomy: &Anatomy, target: BranchPos, params: ScriptedParams) -> Self {
         let (_, route) = anatomy.route(anatomy.insertion.pos, target);
+        let ostium_aims = if params.aim_past_ostium {
+            route
+                .windows(2)
+                .map(|w| (w[1], past_ostium(anatomy, w[0], w[1], params.look_ahead_mm)))
+                .collect()
+        } else {
+            Vec::new()
+        };
         ScriptedController {
+            ostium_aims,
             params,
             field: anatomy.distance_field(target),
             route,
@@ -253,7 +315,14 @@ impl ScriptedController {
                 wire.rotation_rad_s = wmax;
             }
             Phase::Advance => {
-                let ahead = self.look_ahead(anatomy, &tip_pos, p.look_ahead_mm);
+                let mut ahead = self.look_ahead(anatomy, &tip_pos, p.look_ahead_mm);
+                let next = anatomy.snap(&ahead).branch;
+                if next != tip_pos.branch
+                    && self.retries >= OSTIUM_AIM_AFTER
+                    && let Some(&(_, aim)) = self.ostium_aims.iter().find(|(b, _)| *b == next)
+                {
+                    ahead = aim;
+                }
                 let aim = self.aim_error(sim, &ahead);
                 wire.rotation_rad_s = match aim {
                     Some(a) if a.abs() >= 0.35 => (a * sim.config().control_hz).clamp(-wmax, wmax),
@@ -374,12 +443,31 @@ pub fn run_episode_observed(
     noise: f64,
     after_step: &mut dyn FnMut(&crate::env::MtEnv),
 ) -> Result<ScriptedEpisode, crate::env::EnvError> {
+    run_episode_with(
+        env,
+        target,
+        seed,
+        noise,
+        ScriptedParams::default(),
+        after_step,
+    )
+}
+
+/// [`run_episode_observed`] with the expert's parameters `params`.
+pub fn run_episode_with(
+    env: &mut crate::env::MtEnv,
+    target: &crate::env::TargetRef,
+    seed: u64,
+    noise: f64,
+    params: ScriptedParams,
+    after_step: &mut dyn FnMut(&crate::env::MtEnv),
+) -> Result<ScriptedEpisode, crate::env::EnvError> {
     use rand::{Rng, SeedableRng};
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let obs0 = env.reset_to(target, seed)?;
     let anatomy = env.anatomy().clone();
     let (_, t) = target.resolve(&anatomy)?;
-    let mut ctl = ScriptedController::new(&anatomy, t.pos, ScriptedParams::default());
+    let mut ctl = ScriptedController::new(&anatomy, t.pos, params);
     let tips = |env: &crate::env::MtEnv| {
         [
             env.sim().tip(DeviceId::Guidewire),
