@@ -149,17 +149,8 @@ pub struct ScriptedController {
 /// from every parent segment than the parent's radius there), or the child's far end.
 fn past_ostium(anatomy: &Anatomy, parent: usize, child: usize, beyond: f64) -> Vec3 {
     let (pb, cb) = (&anatomy.branches[parent], &anatomy.branches[child]);
-    // Distance from p to the parent's centreline minus the parent's radius there (mm).
-    let clearance = |p: &Vec3| {
-        (0..pb.segments())
-            .map(|k| {
-                let (a, b) = (pb.points[k], pb.points[k + 1]);
-                let ab = b - a;
-                let t = ((p - a).dot(&ab) / ab.norm_squared().max(1e-12)).clamp(0.0, 1.0);
-                (p - (a + ab * t)).norm() - (pb.radii[k] * (1.0 - t) + pb.radii[k + 1] * t)
-            })
-            .fold(f64::INFINITY, f64::min)
-    };
+    // Distance from p to the parent's lumen (mm; < 0 inside).
+    let clearance = |p: &Vec3| pb.nearest_lumen(p).0;
     let n = cb.points.len();
     let forward = clearance(&cb.points[0]) <= clearance(&cb.points[n - 1]);
     let order: Vec<usize> = if forward {

@@ -77,6 +77,23 @@ impl Branch {
             })
     }
 
+    /// The segment whose lumen is nearest to `p`: (distance from `p` to the segment minus the
+    /// local radius (mm; < 0 inside), segment, parameter t along it).
+    pub fn nearest_lumen(&self, p: &Vec3) -> (f64, usize, f64) {
+        let mut best = (f64::INFINITY, 0, 0.0);
+        for s in 0..self.segments() {
+            let (a, c) = (&self.points[s], &self.points[s + 1]);
+            let t = segment_param(p, a, c);
+            let q = a * (1.0 - t) + c * t;
+            let r = self.radii[s] * (1.0 - t) + self.radii[s + 1] * t;
+            let score = (p - q).norm() - r;
+            if score < best.0 {
+                best = (score, s, t);
+            }
+        }
+        best
+    }
+
     /// Number of polyline segments.
     pub fn segments(&self) -> usize {
         self.points.len() - 1
@@ -496,22 +513,16 @@ fn snap_to(branches: &[Branch], p: &Vec3) -> BranchPos {
         },
     );
     for (bi, b) in branches.iter().enumerate() {
-        for s in 0..b.segments() {
-            let (a, c) = (&b.points[s], &b.points[s + 1]);
-            let t = segment_param(p, a, c);
-            let q = a * (1.0 - t) + c * t;
-            let r = b.radii[s] * (1.0 - t) + b.radii[s + 1] * t;
-            let score = (p - q).norm() - r;
-            if score < best.0 {
-                best = (
-                    score,
-                    BranchPos {
-                        branch: bi,
-                        segment: s,
-                        t,
-                    },
-                );
-            }
+        let (score, segment, t) = b.nearest_lumen(p);
+        if score < best.0 {
+            best = (
+                score,
+                BranchPos {
+                    branch: bi,
+                    segment,
+                    t,
+                },
+            );
         }
     }
     best.1
