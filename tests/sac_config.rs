@@ -50,6 +50,9 @@ fn invalid_values_name_the_field() {
         ("embedder = \"lstm\"\nembedder_size = 0", "embedder_size"),
         ("hidden = []", "hidden"),
         ("batch_size = 0", "batch_size"),
+        ("alpha_max = -1.0", "alpha_max"),
+        // A cap below the start would move it.
+        ("init_alpha = 0.2\nalpha_max = 0.1", "alpha_max"),
     ] {
         let err = SacConfig::from_toml_str(text, Path::new("c.toml")).expect_err(text);
         let msg = err.to_string();
@@ -58,6 +61,8 @@ fn invalid_values_name_the_field() {
             "{text}: {msg}"
         );
     }
+    SacConfig::from_toml_str("init_alpha = 0.2\nalpha_max = 0.5", Path::new("c.toml"))
+        .expect("a cap above the start");
     let err = SacConfig::from_toml_str("embedder = \"gru\"", Path::new("c.toml")).expect_err("gru");
     assert!(err.to_string().contains("c.toml"));
 }

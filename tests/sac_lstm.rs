@@ -337,3 +337,48 @@ fn polyak_averaged_policy_lags_the_online_one_and_is_checkpointed() {
     assert_eq!(avg(&from_plain), (flat(&off.embedder), flat(&off.policy)));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `alpha_max` caps the entropy temperature: with a target entropy far above the policy's,
+/// the automatic temperature climbs; capped it stops at the cap, and the cap changes nothing
+/// while α stays below it.
+#[test]
+fn alpha_max_caps_the_temperature() {
+    let rp = filled_replay(true);
+    let with = |cap: f32| SacConfig {
+        target_entropy: Some(10.0),
+        alpha_lr: 0.05,
+        init_alpha: 0.2,
+        alpha_max: cap,
+        ..small_lstm_cfg()
+    };
+    let run = |cap: f32, updates: usize| {
+        let mut agent = Sac::new(&with(cap), 2, 1);
+        let mut rng = StdRng::seed_from_u64(9);
+        let mut batch = SeqBatch::new();
+        let mut alphas = Vec::new();
+        for _ in 0..updates {
+            rp.sample(8, 4, 4, &mut rng, &mut batch);
+            alphas.push(agent.update(&batch).alpha);
+        }
+        alphas
+    };
+    let free = run(0.0, 30);
+    let capped = run(0.3, 30);
+    assert!(
+        *free.last().unwrap() > 0.5,
+        "alpha should climb: {:?}",
+        free
+    );
+    assert!(
+        capped.iter().all(|&a| a <= 0.3 * (1.0 + 1e-6)),
+        "{capped:?}"
+    );
+    assert!((capped.last().unwrap() - 0.3).abs() < 1e-6, "{capped:?}");
+    // Identical while both are below the cap.
+    let k = free
+        .iter()
+        .position(|&a| a > 0.3)
+        .expect("free alpha passes the cap");
+    assert!(k > 0);
+    assert_eq!(free[..k], capped[..k]);
+}

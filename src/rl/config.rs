@@ -61,6 +61,11 @@ pub struct SacConfig {
     pub alpha_lr: f32,
     /// Initial entropy coefficient α.
     pub init_alpha: f32,
+    /// Upper bound of α (0 = off, the paper's SAC): after every temperature step log α is
+    /// clamped to ln(`alpha_max`). With the automatic temperature α climbs from 0.2 to
+    /// 0.56–0.63 over 250 k steps of the shipped defaults, the entropy held on its target
+    /// (docs/training/README.md); a cap keeps the entropy bonus from growing against the reward.
+    pub alpha_max: f32,
     /// Target entropy; `None` = −dim(A).
     pub target_entropy: Option<f32>,
     /// Hidden widths of each critic and of the policy head.
@@ -108,6 +113,7 @@ impl Default for SacConfig {
             policy_lr: 1e-3,
             alpha_lr: 1e-3,
             init_alpha: 1.0,
+            alpha_max: 0.0,
             target_entropy: None,
             hidden: vec![256, 256],
             embedder: EmbedderKind::Mlp,
@@ -198,6 +204,18 @@ impl SacConfig {
         }
         if !(self.init_alpha > 0.0 && self.init_alpha.is_finite()) {
             return bad("init_alpha", "must be a finite number > 0");
+        }
+        if !(self.alpha_max >= 0.0 && self.alpha_max.is_finite()) {
+            return bad("alpha_max", "must be a finite number >= 0 (0: off)");
+        }
+        if self.alpha_max > 0.0 && self.init_alpha > self.alpha_max {
+            return bad(
+                "alpha_max",
+                &format!(
+                    "{} is below init_alpha ({}): the cap would move the start",
+                    self.alpha_max, self.init_alpha
+                ),
+            );
         }
         if let Some(t) = self.target_entropy.filter(|t| !t.is_finite()) {
             return bad("target_entropy", &format!("{t} is not a finite number"));

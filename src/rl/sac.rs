@@ -641,6 +641,11 @@ impl Sac {
         let alpha_loss = -alpha * (mean_logp + self.target_entropy);
         self.log_alpha.grad[(0, 0)] = -alpha * (mean_logp + self.target_entropy);
         self.alpha_opt.step(&mut [&mut self.log_alpha]);
+        if self.cfg.alpha_max > 0.0 {
+            let cap = self.cfg.alpha_max.ln();
+            let la = &mut self.log_alpha.value[(0, 0)];
+            *la = la.min(cap);
+        }
 
         // ---- 5. target networks ----
         let tau = self.cfg.tau;
