@@ -639,6 +639,7 @@ impl Rod {
             (lo, hi, c, r)
         }));
         let seg_radius = |k: usize| self.radius[k].max(self.radius[k + 1]);
+        let seg_len: Vec<f64> = self.x.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
         for (bi, &(ilo, ihi, ic, ir)) in blocks.iter().enumerate() {
             for &(klo, khi, kc, kr) in &blocks[bi..] {
                 if (ic - kc).norm() > ir + kr + reach_max {
@@ -651,6 +652,14 @@ impl Rod {
                         // Arc length between the segments' nearest ends.
                         let along = arc[b] - arc[a + 1];
                         if along < std::f64::consts::FRAC_PI_2 * reach {
+                            continue;
+                        }
+                        // Every point of a segment is within its length of its first node,
+                        // so this bounds the segments' distance from below: a pair it puts
+                        // beyond either listing limit is skipped without the exact distance.
+                        let limit = (reach + SELF_MARGIN_MM + smoothing).min(0.7 * along);
+                        let lower = (self.x[a] - self.x[b]).norm() - seg_len[a] - seg_len[b];
+                        if lower > limit + 1e-9 {
                             continue;
                         }
                         let (_, _, v) =
