@@ -8,8 +8,7 @@
 //!
 //! `cargo run --release --example train_phases -- [--bin 25000] docs/training/*-train.csv`
 
-/// Mean of the parsable values (rows logged before the first update leave the loss columns
-/// empty).
+/// Mean of the present values.
 fn mean(values: impl Iterator<Item = Option<f64>>) -> Option<f64> {
     let (sum, n) = values
         .flatten()
@@ -36,37 +35,18 @@ fn main() -> Result<(), String> {
     if files.is_empty() {
         return Err("usage: train_phases [--bin STEPS] RUN/train.csv ...".into());
     }
+    let cols = [
+        "step", "success", "alpha", "entropy", "q_mean", "q1_loss", "bc_loss",
+    ];
     for path in &files {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| format!("{path}: cannot read: {e}"))?;
-        let mut lines = text.lines();
-        let header: Vec<&str> = lines
-            .next()
-            .ok_or(format!("{path}: empty file"))?
-            .split(',')
-            .collect();
-        let col = |name: &str| {
-            header
-                .iter()
-                .position(|h| *h == name)
-                .ok_or(format!("{path}: no column `{name}`"))
-        };
-        let cols = [
-            "step", "success", "alpha", "entropy", "q_mean", "q1_loss", "bc_loss",
-        ]
-        .map(col);
-        let cols: Vec<usize> = cols.into_iter().collect::<Result<_, _>>()?;
+        let csv = mtnav::report::csv::Csv::read(std::path::Path::new(path), &cols)
+            .map_err(|e| e.to_string())?;
         // Per bin: rows of [success, alpha, entropy, q_mean, q1_loss, bc_loss].
         let mut bins: std::collections::BTreeMap<u64, Vec<[Option<f64>; 6]>> = Default::default();
-        for (k, line) in lines.enumerate() {
-            let f: Vec<&str> = line.split(',').collect();
-            if f.len() != header.len() {
-                continue; // a last line cut off by a kill
-            }
-            let step: u64 = f[cols[0]]
-                .parse()
-                .map_err(|_| format!("{path}: line {}: bad step `{}`", k + 2, f[cols[0]]))?;
-            let v = |c: usize| f[c].parse::<f64>().ok().filter(|x| x.is_finite());
+        for row in csv.rows() {
+            let step: u64 = row.get("step").map_err(|e| e.to_string())?;
+            // Rows logged before the first update leave the loss columns empty.
+            let v = |c: &str| row.opt_f64(c).ok().flatten();
             bins.entry(step / bin).or_default().push([
                 v(cols[1]),
                 v(cols[2]),
