@@ -5,9 +5,10 @@
 //! retry attempt (`ScriptedParams::varied`), and prints how many episodes reached.
 //!
 //! `cargo run --release --example expert_robustness -- [snap|cont] [lica|rica] [train|test]
-//! [--env FILE] [--attempt K] [--noise SD --noise-steps N --seeds S] [--lead-min MM --lead-max MM
-//! --look-ahead MM --retract MM --backoff MM --junction-wait STEPS --cath-off MM --pull-back-loops 0|1 --aim-past-ostium 0|1] [--trace]` (the last
-//! nine override the attempt's parameters; --trace prints the devices every 10 steps)
+//! [--env FILE] [--attempt K] [--noise SD --noise-steps N --seeds S] [--lead-min MM
+//! --lead-max MM --look-ahead MM --retract MM --backoff MM --junction-wait STEPS --cath-off MM
+//! --pull-back-loops 0|1 --aim-past-ostium 0|1] [--trace]` (the last nine override the
+//! attempt's parameters; --trace prints the devices every 10 steps)
 //!
 //! Without noise every target of the split is driven once (training targets: every other
 //! one, as `record` visits them). With noise, seed s drives every fourth target starting at

@@ -18,12 +18,16 @@ use mtnav::lumen::Lumen;
 use mtnav::sim::{DeviceConfig, SimConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let all: Vec<String> = std::env::args().skip(1).collect();
+    let (flags, positional): (Vec<String>, Vec<String>) =
+        std::env::args().skip(1).partition(|a| a.starts_with("--"));
+    if let Some(f) = flags.iter().find(|f| *f != "--aim-past-ostium") {
+        return Err(format!("unknown flag `{f}` (the only one is --aim-past-ostium)").into());
+    }
     let params = mtnav::scripted::ScriptedParams {
-        aim_past_ostium: all.iter().any(|a| a == "--aim-past-ostium"),
+        aim_past_ostium: !flags.is_empty(),
         ..Default::default()
     };
-    let mut args = all.into_iter().filter(|a| !a.starts_with("--"));
+    let mut args = positional.into_iter();
     let seeds: u64 = args.next().map_or(Ok(5), |s| s.parse())?;
     let first: u64 = args.next().map_or(Ok(0), |s| s.parse())?;
     let every: usize = args.next().map_or(Ok(1), |s| s.parse())?;

@@ -1,145 +1,171 @@
 //! Issue 13 item 3 diagnostic: the scripted expert's navigation to a held-out target at the
-//! default force tolerance, replayed open loop at tolerance / 10 and / 100. Prints, per replay,
-//! the wire-tip distance to the reference path: its maximum, the first step it exceeds 0.1,
-//! 1 and 5 mm, and every 10th step.
-//! `cargo run --release --example replay_tolerance -- [lica|rica] [TEST_INDEX] [STEP_TOLERANCE_MM]`
+//! shipped force tolerance, then its actions replayed open loop
+//! - at a tight solve (1e-6 N and a Newton step ≤ 1e-3 mm), as recorded and with every
+//!   translation speed scaled by 1 − EPS: how sensitive the navigation itself is;
+//! - at the tolerance / 10, / 100 and / 1000: the wire-tip distance to the reference path (its
+//!   maximum, the first step beyond 0.1, 1 and 5 mm, every 10th step) and to the previous
+//!   tolerance's path.
+//!
+//! `cargo run --release --example replay_tolerance -- [lica|rica] [TEST_INDEX]
+//! [STEP_TOLERANCE_MM] [EPS]` (defaults lica, 0, the shipped `step_tolerance_mm`, 1e-9)
 use std::path::Path;
 use std::sync::Arc;
 
-use mtnav::anatomy::{Anatomy, Split};
+use mtnav::anatomy::{Anatomy, Split, Vec3};
 use mtnav::lumen::Lumen;
 use mtnav::scripted::{ScriptedController, ScriptedParams};
-use mtnav::sim::{DeviceConfig, DeviceId, SimConfig, Simulator};
+use mtnav::sim::{Actuation, DeviceConfig, DeviceId, SimConfig, Simulator};
 
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let region = args.get(1).map(String::as_str).unwrap_or("lica");
-    let index: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
-    let a = Anatomy::load(Path::new("configs/anatomy/kcl-mt.toml")).unwrap();
-    let gw = DeviceConfig::load(Path::new("configs/devices/guidewire.toml")).unwrap();
-    let cath = DeviceConfig::load(Path::new("configs/devices/catheter.toml")).unwrap();
-    let mut cfg = SimConfig::load(Path::new("configs/sim.toml")).unwrap();
-    if let Some(t) = args.get(3).and_then(|s| s.parse().ok()) {
-        cfg.step_tolerance_mm = t;
+/// Builds simulators on one anatomy with the shipped devices.
+struct Bench {
+    anatomy: Anatomy,
+    lumen: Arc<Lumen>,
+    devices: (DeviceConfig, DeviceConfig),
+}
+
+impl Bench {
+    fn sim(&self, cfg: &SimConfig) -> Simulator {
+        let (gw, cath) = self.devices.clone();
+        Simulator::new(&self.anatomy, self.lumen.clone(), gw, cath, cfg.clone())
     }
-    let lumen = Arc::new(Lumen::new(&a));
+
+    /// The wire tip after each of `actions`, every translation speed scaled by `scale`, and
+    /// the solver work of the replay.
+    fn replay(
+        &self,
+        cfg: &SimConfig,
+        actions: &[[Actuation; 2]],
+        scale: f64,
+    ) -> Result<(Vec<Vec3>, String), Box<dyn std::error::Error>> {
+        let mut sim = self.sim(cfg);
+        let mut tips = Vec::with_capacity(actions.len());
+        for act in actions {
+            let act = act.map(|mut d| {
+                d.translation_mm_s *= scale;
+                d
+            });
+            sim.step(act)?;
+            tips.push(sim.tip(DeviceId::Guidewire));
+        }
+        Ok((tips, solver_work(&sim)))
+    }
+}
+
+fn solver_work(sim: &Simulator) -> String {
+    let t = sim.totals();
+    format!(
+        "{}/{} substeps converged, {:.1} it/substep",
+        t.converged_substeps,
+        t.substeps,
+        t.iterations as f64 / t.substeps.max(1) as f64
+    )
+}
+
+/// Per step, the distance between two tip paths (mm).
+fn distances(a: &[Vec3], b: &[Vec3]) -> Vec<f64> {
+    a.iter().zip(b).map(|(p, q)| (p - q).norm()).collect()
+}
+
+/// The largest distance, and the first step (1-based) beyond each limit.
+fn summary(d: &[f64], limits: &[f64]) -> String {
+    let max = d.iter().copied().fold(0.0, f64::max);
+    let firsts: Vec<String> = limits
+        .iter()
+        .map(|&lim| {
+            let k = d.iter().position(|&x| x > lim).map(|k| k + 1);
+            format!("first > {lim} mm {k:?}")
+        })
+        .collect();
+    format!("max {max:.3} mm; {}", firsts.join(", "))
+}
+
+fn every_10th(d: &[f64]) -> String {
+    let row: Vec<String> = d.iter().step_by(10).map(|x| format!("{x:.2}")).collect();
+    row.join(" ")
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let region = args.get(1).map_or("lica", String::as_str);
+    let index: usize = args.get(2).map_or(Ok(0), |s| s.parse())?;
+    let mut cfg = SimConfig::load(Path::new("configs/sim.toml"))?;
+    if let Some(t) = args.get(3) {
+        cfg.step_tolerance_mm = t.parse()?;
+    }
+    let eps: f64 = args.get(4).map_or(Ok(1e-9), |s| s.parse())?;
+    let anatomy = Anatomy::load(Path::new("configs/anatomy/kcl-mt.toml"))?;
+    let bench = Bench {
+        lumen: Arc::new(Lumen::new(&anatomy)),
+        devices: (
+            DeviceConfig::load(Path::new("configs/devices/guidewire.toml"))?,
+            DeviceConfig::load(Path::new("configs/devices/catheter.toml"))?,
+        ),
+        anatomy,
+    };
+    let a = &bench.anatomy;
     let target = a
         .region(region)
-        .unwrap()
+        .ok_or(format!("no target region `{region}`"))?
         .split(Split::Test)
         .nth(index)
-        .unwrap()
+        .ok_or(format!("no held-out target {index} in `{region}`"))?
         .clone();
-    let mut sim = Simulator::new(&a, lumen.clone(), gw.clone(), cath.clone(), cfg.clone());
-    let mut ctl = ScriptedController::new(&a, target.pos, ScriptedParams::default());
-    let (mut actions, mut tips) = (Vec::new(), Vec::new());
+
+    // The reference: the expert closed loop at the shipped tolerance.
+    let mut sim = bench.sim(&cfg);
+    let mut ctl = ScriptedController::new(a, target.pos, ScriptedParams::default());
+    let (mut actions, mut reference) = (Vec::new(), Vec::new());
     for _ in 0..400 {
-        let act = ctl.act(&a, &sim);
-        sim.step(act).unwrap();
+        let act = ctl.act(a, &sim);
+        sim.step(act)?;
         actions.push(act);
-        tips.push(sim.tip(DeviceId::Guidewire));
+        reference.push(sim.tip(DeviceId::Guidewire));
         if (sim.tip(DeviceId::Guidewire) - target.point).norm() <= 5.0 {
             break;
         }
     }
-    let t = sim.totals();
     println!(
-        "reference tol {:.0e} N: {} steps, {}/{} substeps converged, {:.1} it/substep",
+        "reference tol {:.0e} N: {} steps, {}",
         cfg.force_tolerance_n,
         actions.len(),
-        t.converged_substeps,
-        t.substeps,
-        t.iterations as f64 / t.substeps as f64
+        solver_work(&sim)
     );
-    // Sensitivity of the physics itself: the same actions at a tight solve (1e-6 N, 1e-3 mm
-    // steps), once as recorded and once with every translation speed reduced by a factor 1 - EPS (env, default 1e-9).
-    {
-        let mut c = cfg.clone();
-        c.force_tolerance_n = 1e-6;
-        c.step_tolerance_mm = 1e-3;
-        let run = |eps: f64| {
-            let mut r = Simulator::new(&a, lumen.clone(), gw.clone(), cath.clone(), c.clone());
-            actions
-                .iter()
-                .map(|act| {
-                    let mut act = *act;
-                    for d in &mut act {
-                        d.translation_mm_s *= 1.0 - eps;
-                    }
-                    r.step(act).unwrap();
-                    r.tip(DeviceId::Guidewire)
-                })
-                .collect::<Vec<_>>()
-        };
-        let (p0, p1) = (
-            run(0.0),
-            run(std::env::var("EPS")
-                .ok()
-                .and_then(|s| s.parse().ok())
-                .unwrap_or(1e-9)),
-        );
-        let d: Vec<f64> = p0.iter().zip(&p1).map(|(x, y)| (x - y).norm()).collect();
-        let first = |lim: f64| d.iter().position(|&x| x > lim).map(|k| k + 1);
-        println!(
-            "tight solve, actions x (1 - eps): max {:.3} mm; first > 0.01 mm {:?}, > 0.1 mm {:?}, > 1 mm {:?}",
-            d.iter().cloned().fold(0.0, f64::max),
-            first(0.01),
-            first(0.1),
-            first(1.0)
-        );
-    }
-    let mut prev: Option<Vec<_>> = None;
+
+    let tight = SimConfig {
+        force_tolerance_n: 1e-6,
+        step_tolerance_mm: 1e-3,
+        ..cfg.clone()
+    };
+    let (p0, _) = bench.replay(&tight, &actions, 1.0)?;
+    let (p1, _) = bench.replay(&tight, &actions, 1.0 - eps)?;
+    println!(
+        "tight solve, translations x (1 - {eps:e}): {}",
+        summary(&distances(&p0, &p1), &[0.01, 0.1, 1.0])
+    );
+
+    let mut previous: Option<Vec<Vec3>> = None;
     for div in [10.0, 100.0, 1000.0] {
-        let mut c = cfg.clone();
-        c.force_tolerance_n /= div;
-        let mut r = Simulator::new(&a, lumen.clone(), gw.clone(), cath.clone(), c.clone());
-        let mut path = Vec::new();
-        for act in &actions {
-            r.step(*act).unwrap();
-            path.push(r.tip(DeviceId::Guidewire));
-        }
-        let d: Vec<f64> = path
-            .iter()
-            .zip(&tips)
-            .map(|(p, q)| (p - q).norm())
-            .collect();
-        let first = |lim: f64| d.iter().position(|&x| x > lim).map(|k| k + 1);
-        let max = d.iter().cloned().fold(0.0, f64::max);
-        let t = r.totals();
+        let c = SimConfig {
+            force_tolerance_n: cfg.force_tolerance_n / div,
+            ..cfg.clone()
+        };
+        let (path, work) = bench.replay(&c, &actions, 1.0)?;
+        let d = distances(&path, &reference);
         println!(
-            "tol {:.0e}: max {:.3} mm; first > 0.1 mm {:?}, > 1 mm {:?}, > 5 mm {:?}; {}/{} converged, {:.1} it/substep",
+            "tol {:.0e}: {}; {work}",
             c.force_tolerance_n,
-            max,
-            first(0.1),
-            first(1.0),
-            first(5.0),
-            t.converged_substeps,
-            t.substeps,
-            t.iterations as f64 / t.substeps as f64
+            summary(&d, &[0.1, 1.0, 5.0])
         );
-        let row: Vec<String> = d.iter().step_by(10).map(|x| format!("{x:.2}")).collect();
-        println!("  every 10th step: {}", row.join(" "));
-        if let Some(p) = &prev {
-            let dd: Vec<f64> = path
-                .iter()
-                .zip(p.iter())
-                .map(|(x, y): (&mtnav::anatomy::Vec3, &mtnav::anatomy::Vec3)| (x - y).norm())
-                .collect();
-            let row: Vec<String> = dd.iter().step_by(10).map(|x| format!("{x:.2}")).collect();
-            let near: Vec<String> = dd
-                .iter()
-                .enumerate()
-                .skip(85)
-                .take(40)
-                .map(|(k, x)| format!("{}:{x:.2}", k + 1))
-                .collect();
-            println!("  vs previous, steps 86-125: {}", near.join(" "));
+        println!("  every 10th step: {}", every_10th(&d));
+        if let Some(p) = &previous {
+            let dd = distances(&path, p);
             println!(
-                "  vs previous tolerance: max {:.3} mm; every 10th: {}",
-                dd.iter().cloned().fold(0.0, f64::max),
-                row.join(" ")
+                "  vs the previous tolerance: {}; every 10th: {}",
+                summary(&dd, &[1.0]),
+                every_10th(&dd)
             );
         }
-        prev = Some(path);
+        previous = Some(path);
     }
+    Ok(())
 }

@@ -45,16 +45,12 @@ fn main() -> Result<(), String> {
         let mut bins: std::collections::BTreeMap<u64, Vec<[Option<f64>; 6]>> = Default::default();
         for row in csv.rows() {
             let step: u64 = row.get("step").map_err(|e| e.to_string())?;
-            // Rows logged before the first update leave the loss columns empty.
-            let v = |c: &str| row.opt_f64(c).ok().flatten();
-            bins.entry(step / bin).or_default().push([
-                v(cols[1]),
-                v(cols[2]),
-                v(cols[3]),
-                v(cols[4]),
-                v(cols[5]),
-                v(cols[6]),
-            ]);
+            // Rows logged before the first update leave the loss columns empty (None).
+            let mut values = [None; 6];
+            for (v, c) in values.iter_mut().zip(&cols[1..]) {
+                *v = row.opt_f64(c).map_err(|e| e.to_string())?;
+            }
+            bins.entry(step / bin).or_default().push(values);
         }
         println!("{path}");
         println!(

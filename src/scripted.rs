@@ -152,20 +152,16 @@ fn past_ostium(anatomy: &Anatomy, parent: usize, child: usize, beyond: f64) -> V
     // Distance from p to the parent's lumen (mm; < 0 inside).
     let clearance = |p: &Vec3| pb.nearest_lumen(p).0;
     let n = cb.points.len();
-    let forward = clearance(&cb.points[0]) <= clearance(&cb.points[n - 1]);
-    let order: Vec<usize> = if forward {
-        (0..n).collect()
-    } else {
-        (0..n).rev().collect()
-    };
-    let exit = order
-        .iter()
-        .copied()
-        .find(|&i| clearance(&cb.points[i]) > 0.0)
-        .unwrap_or(order[n - 1]);
-    let s = if forward {
+    let s = if clearance(&cb.points[0]) <= clearance(&cb.points[n - 1]) {
+        let exit = (0..n)
+            .find(|&i| clearance(&cb.points[i]) > 0.0)
+            .unwrap_or(n - 1);
         cb.arc[exit] + beyond
     } else {
+        let exit = (0..n)
+            .rev()
+            .find(|&i| clearance(&cb.points[i]) > 0.0)
+            .unwrap_or(0);
         cb.arc[exit] - beyond
     };
     anatomy.position(&cb.at_arc(child, s))
@@ -307,12 +303,13 @@ impl ScriptedController {
             }
             Phase::Advance => {
                 let mut ahead = self.look_ahead(anatomy, &tip_pos, p.look_ahead_mm);
-                let next = anatomy.snap(&ahead).branch;
-                if next != tip_pos.branch
-                    && self.retries >= OSTIUM_AIM_AFTER
-                    && let Some(&(_, aim)) = self.ostium_aims.iter().find(|(b, _)| *b == next)
-                {
-                    ahead = aim;
+                if self.retries >= OSTIUM_AIM_AFTER && !self.ostium_aims.is_empty() {
+                    let next = anatomy.snap(&ahead).branch;
+                    if let Some(&(_, aim)) = self.ostium_aims.iter().find(|(b, _)| *b == next)
+                        && next != tip_pos.branch
+                    {
+                        ahead = aim;
+                    }
                 }
                 let aim = self.aim_error(sim, &ahead);
                 wire.rotation_rad_s = match aim {

@@ -38,8 +38,8 @@ struct Push {
     /// Largest reach of a node's surface beyond the wall (mm) and tip force (N).
     excursion: f64,
     tip_force: f64,
-    /// Smallest axial component (+z, along the tube) of a wire edge's direction at the end:
-    /// below 0 some of the wire runs back towards the insertion (a fold or loop).
+    /// Smallest axial component (+z, along the tube) of an edge direction of the devices at
+    /// the end: below 0 part of them runs back towards the insertion (a fold or loop).
     min_axial: f64,
 }
 
@@ -129,7 +129,7 @@ fn a_prolapsing_wire_buckles_into_a_stable_loop() {
     assert!(p.overshoot > 40.0, "{} mm past the end", p.overshoot);
     assert!(
         p.min_axial < -0.5,
-        "no loop: every wire edge points along the tube (min axial {:.2})",
+        "no loop: every edge points along the tube (min axial {:.2})",
         p.min_axial
     );
     assert!(p.closest >= 0.8 * d, "strands {:.3} mm apart", p.closest);

@@ -305,6 +305,8 @@ pub struct Workspace {
     /// Broad-phase buffers of [`Rod::list_pairs`]: arc coordinate per node, and per block of
     /// nodes its first node, end, sphere centre and radius.
     arc: Vec<f64>,
+    /// Current segment lengths (mm), for the pair listing's distance bound.
+    seg_len: Vec<f64>,
     blocks: Vec<(usize, usize, Vec3, f64)>,
     /// Rest curvature of a trial (with a [`RestShape`]), the soft modes and their dense
     /// columns B (dof × 2).
@@ -335,6 +337,7 @@ impl Default for Workspace {
             pairs_at: Vec::new(),
             self_rows: Vec::new(),
             arc: Vec::new(),
+            seg_len: Vec::new(),
             blocks: Vec::new(),
             rest_trial: Vec::new(),
             modes: SoftModes::default(),
@@ -639,7 +642,9 @@ impl Rod {
             (lo, hi, c, r)
         }));
         let seg_radius = |k: usize| self.radius[k].max(self.radius[k + 1]);
-        let seg_len: Vec<f64> = self.x.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
+        let mut seg_len = std::mem::take(&mut ws.seg_len);
+        seg_len.clear();
+        seg_len.extend(self.x.windows(2).map(|w| (w[1] - w[0]).norm()));
         for (bi, &(ilo, ihi, ic, ir)) in blocks.iter().enumerate() {
             for &(klo, khi, kc, kr) in &blocks[bi..] {
                 if (ic - kc).norm() > ir + kr + reach_max {
@@ -673,6 +678,7 @@ impl Rod {
             }
         }
         ws.arc = arc;
+        ws.seg_len = seg_len;
         ws.blocks = blocks;
     }
 
