@@ -67,6 +67,13 @@ pub struct SimConfig {
     /// test alone), see [`rod::SolverParams::step_tolerance`].
     #[serde(default)]
     pub step_tolerance_mm: f64,
+    /// Largest node displacement per solver iteration (mm), see [`rod::SolverParams::max_step`].
+    #[serde(default = "default_max_step")]
+    pub max_step_mm: f64,
+    /// Trial points turn the rod's edges instead of adding the step to the nodes, see
+    /// [`rod::SolverParams::rotate_edges`] (off: the shipped demos, models and runs).
+    #[serde(default)]
+    pub rotate_edges: bool,
     /// Width of the smoothed onset of the wall penalty (mm; 0 = plain penalty), see
     /// [`rod::Contact::energy`].
     #[serde(default)]
@@ -139,6 +146,10 @@ fn default_splits() -> usize {
     3
 }
 
+fn default_max_step() -> f64 {
+    0.5
+}
+
 fn default_wire_lead() -> f64 {
     5.0
 }
@@ -156,6 +167,8 @@ impl Default for SimConfig {
             axial_stiffness_n: 200.0,
             force_tolerance_n: default_force_tolerance(),
             step_tolerance_mm: 0.0,
+            max_step_mm: default_max_step(),
+            rotate_edges: false,
             contact_smoothing_mm: 0.05,
             wall_blend_mm: 0.25,
             max_substep_splits: default_splits(),
@@ -188,6 +201,7 @@ impl SimConfig {
             ("axial_stiffness_n", cfg.axial_stiffness_n, true),
             ("force_tolerance_n", cfg.force_tolerance_n, true),
             ("step_tolerance_mm", cfg.step_tolerance_mm, false),
+            ("max_step_mm", cfg.max_step_mm, true),
             ("contact_smoothing_mm", cfg.contact_smoothing_mm, false),
             ("wall_blend_mm", cfg.wall_blend_mm, false),
             ("initial_insertion_mm", cfg.initial_insertion_mm, false),
@@ -350,8 +364,9 @@ impl Simulator {
             axial_stiffness: cfg.axial_stiffness_n,
             max_iterations: cfg.iterations_per_substep,
             force_tolerance: cfg.force_tolerance_n,
-            max_step: 0.5,
+            max_step: cfg.max_step_mm,
             step_tolerance: cfg.step_tolerance_mm,
+            rotate_edges: cfg.rotate_edges,
         };
         // The devices enter through a sheath on the centreline, aligned with the vessel: the
         // centreline point nearest the configured insertion point, along the centreline

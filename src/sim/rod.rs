@@ -241,6 +241,14 @@ pub struct SolverParams {
     /// which a force tolerance alone leaves large along soft modes (a free J tip: lateral
     /// stiffness ~4e-4 N/mm, so 1e-3 N allows ~2 mm).
     pub step_tolerance: f64,
+    /// Trial points turn each free edge the way the step moves its ends, with the step's
+    /// linearised change of its length, sweeping from the clamp, instead of adding the step
+    /// to the nodes. Added steps stretch an edge of length l turned by a lateral δ by δ²/2l:
+    /// with the stretch penalty EA/l that is a tension of EA·δ²/2l² (0.007 N for δ =
+    /// 0.013 mm, l = 1.5 mm, EA = 200 N), which kept the wire's tip node above the force
+    /// tolerance for most of the iterations of a navigation solve. Same equilibria, shorter
+    /// path to them.
+    pub rotate_edges: bool,
 }
 
 impl Default for SolverParams {
@@ -251,6 +259,7 @@ impl Default for SolverParams {
             force_tolerance: 1e-6,
             max_step: 0.5,
             step_tolerance: 0.0,
+            rotate_edges: false,
         }
     }
 }
@@ -897,7 +906,7 @@ impl Rod {
                     lambda *= 10.0;
                     continue;
                 }
-                self.fill_trial(ws, nf, scale);
+                self.fill_trial(ws, nf, scale, params.rotate_edges);
                 let mut tq = std::mem::take(&mut ws.tq);
                 let mut rk = std::mem::take(&mut ws.rest_trial);
                 // Without hidden variables the trial keeps the current rest curvature.
@@ -960,14 +969,38 @@ impl Rod {
         })
     }
 
-    /// `ws.trial` = current positions + `factor` × `ws.step` on the free nodes.
-    fn fill_trial(&self, ws: &mut Workspace, nf: usize, factor: f64) {
+    /// `ws.trial` = current positions + `factor` × `ws.step` on the free nodes; with `rotate`
+    /// each free edge then keeps that sum's direction and its current length plus the step's
+    /// linearised change, placed from the clamp outwards ([`SolverParams::rotate_edges`]).
+    fn fill_trial(&self, ws: &mut Workspace, nf: usize, factor: f64, rotate: bool) {
         ws.trial.clear();
         ws.trial.extend_from_slice(&self.x);
         for k in 0..nf {
             let j = self.fixed + k;
             ws.trial[j] +=
                 Vec3::new(ws.step[3 * k], ws.step[3 * k + 1], ws.step[3 * k + 2]) * factor;
+        }
+        if !rotate || self.fixed == 0 {
+            return;
+        }
+        // Edge j − 1 → j: `added` is its end in the added-step trial, `placed` its start as
+        // already placed.
+        let mut placed = self.x[self.fixed - 1];
+        let mut added_prev = placed;
+        for j in self.fixed..self.x.len() {
+            let added = ws.trial[j];
+            let edge = self.x[j] - self.x[j - 1];
+            let len = edge.norm();
+            let turned = added - added_prev;
+            let new_len = len + edge.dot(&(turned - edge)) / len;
+            let t = turned.norm();
+            placed += if t > 0.0 && new_len > 0.0 {
+                turned * (new_len / t)
+            } else {
+                turned
+            };
+            added_prev = added;
+            ws.trial[j] = placed;
         }
     }
 
@@ -1156,6 +1189,79 @@ mod tests {
     fn tube_lumen() -> Lumen {
         let a = crate::sim::validate::straight_tube_anatomy(3.0);
         Lumen::new(&a)
+    }
+
+    /// A step that turns a straight rod about its clamp (first order: δ = θ ẑ × x) stretches
+    /// every edge when added to the nodes, by l(√(1 + θ²) − 1); turned edges keep their length.
+    #[test]
+    fn rotated_trials_keep_edge_lengths_added_ones_stretch() {
+        let rod = crate::sim::validate::straight_cantilever(10.0, 10, 1.0);
+        let mut ws = Workspace::default();
+        let nf = rod.len() - rod.fixed;
+        let theta = 0.1;
+        ws.step = (rod.fixed..rod.len())
+            .flat_map(|j| {
+                let d = Vec3::z().cross(&rod.x[j]) * theta;
+                [d.x, d.y, d.z]
+            })
+            .collect();
+        let lengths = |x: &[Vec3]| -> Vec<f64> {
+            x.windows(2).skip(1).map(|w| (w[1] - w[0]).norm()).collect()
+        };
+        rod.fill_trial(&mut ws, nf, 1.0, false);
+        let stretch = (1.0 + theta * theta).sqrt() - 1.0;
+        for l in lengths(&ws.trial) {
+            assert!((l - (1.0 + stretch)).abs() < 1e-12, "added: {l}");
+        }
+        rod.fill_trial(&mut ws, nf, 1.0, true);
+        for l in lengths(&ws.trial) {
+            assert!((l - 1.0).abs() < 1e-12, "turned: {l}");
+        }
+        // The tip turned by atan θ about the clamp, as the step intended.
+        let tip = ws.trial[rod.len() - 1];
+        assert!((tip.y.atan2(tip.x) - theta.atan()).abs() < 1e-12);
+    }
+
+    /// Both trial forms reach the same large-deflection cantilever (α = F L²/EI = 10): the
+    /// equilibrium does not depend on how trial points are formed, only the iteration count
+    /// (measured: 1,476 iterations over the 10 increments added, 395 turned).
+    #[test]
+    fn rotated_trials_reach_the_same_equilibrium_in_fewer_iterations() {
+        let (length, ei, force) = (100.0, 1.0, 1e-3);
+        let mut tips = Vec::new();
+        let mut iterations = Vec::new();
+        for rotate in [false, true] {
+            let mut rod = crate::sim::validate::straight_cantilever(length, 50, ei);
+            let mut ws = Workspace::default();
+            let tip = rod.len() - 1;
+            let params = SolverParams {
+                max_iterations: 20_000,
+                force_tolerance: 1e-7,
+                max_step: 5.0,
+                rotate_edges: rotate,
+                ..SolverParams::default()
+            };
+            let mut total = 0;
+            for k in 1..=10 {
+                let loads = Loads {
+                    forces: vec![(tip, Vec3::new(0.0, 0.0, -force * k as f64 / 10.0))],
+                    end_moment: None,
+                };
+                let r = rod.solve(&loads, None, &[], &params, &mut ws).unwrap();
+                assert!(r.converged, "rotate {rotate}, increment {k}: {r:?}");
+                total += r.iterations;
+            }
+            tips.push(rod.x[tip]);
+            iterations.push(total);
+        }
+        eprintln!(
+            "tips {tips:?}, iterations added {} turned {}",
+            iterations[0], iterations[1]
+        );
+        // Within what the force tolerance leaves along the softest mode (EI/L³ = 1e-6 N/mm:
+        // 1e-7 N ≈ 0.1 mm at worst); measured 2e-3 mm of an 81 mm deflection.
+        assert!((tips[0] - tips[1]).norm() < 1e-2, "{tips:?}");
+        assert!(iterations[1] < iterations[0], "{iterations:?}");
     }
 
     /// The smoothed penalty: force = dE/dp and stiffness = dF/dp (central differences), both
