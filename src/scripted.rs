@@ -152,18 +152,13 @@ fn past_ostium(anatomy: &Anatomy, parent: usize, child: usize, beyond: f64) -> V
     // Distance from p to the parent's lumen (mm; < 0 inside).
     let clearance = |p: &Vec3| pb.nearest_lumen(p).0;
     let n = cb.points.len();
-    let s = if clearance(&cb.points[0]) <= clearance(&cb.points[n - 1]) {
-        let exit = (0..n)
-            .find(|&i| clearance(&cb.points[i]) > 0.0)
-            .unwrap_or(n - 1);
-        cb.arc[exit] + beyond
-    } else {
-        let exit = (0..n)
-            .rev()
-            .find(|&i| clearance(&cb.points[i]) > 0.0)
-            .unwrap_or(0);
-        cb.arc[exit] - beyond
-    };
+    // Walk the child from its end at the parent: point k of the walk is `at(k)`.
+    let forward = clearance(&cb.points[0]) <= clearance(&cb.points[n - 1]);
+    let at = |k: usize| if forward { k } else { n - 1 - k };
+    let exit = at((0..n)
+        .find(|&k| clearance(&cb.points[at(k)]) > 0.0)
+        .unwrap_or(n - 1));
+    let s = cb.arc[exit] + if forward { beyond } else { -beyond };
     anatomy.position(&cb.at_arc(child, s))
 }
 
@@ -305,8 +300,8 @@ impl ScriptedController {
                 let mut ahead = self.look_ahead(anatomy, &tip_pos, p.look_ahead_mm);
                 if self.retries >= OSTIUM_AIM_AFTER && !self.ostium_aims.is_empty() {
                     let next = anatomy.snap(&ahead).branch;
-                    if let Some(&(_, aim)) = self.ostium_aims.iter().find(|(b, _)| *b == next)
-                        && next != tip_pos.branch
+                    if next != tip_pos.branch
+                        && let Some(&(_, aim)) = self.ostium_aims.iter().find(|(b, _)| *b == next)
                     {
                         ahead = aim;
                     }

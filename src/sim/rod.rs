@@ -1227,13 +1227,7 @@ mod tests {
     /// (measured: 1,476 iterations over the 10 increments added, 395 turned).
     #[test]
     fn rotated_trials_reach_the_same_equilibrium_in_fewer_iterations() {
-        let (length, ei, force) = (100.0, 1.0, 1e-3);
-        let mut tips = Vec::new();
-        let mut iterations = Vec::new();
-        for rotate in [false, true] {
-            let mut rod = crate::sim::validate::straight_cantilever(length, 50, ei);
-            let mut ws = Workspace::default();
-            let tip = rod.len() - 1;
+        let [(added, it_added), (turned, it_turned)] = [false, true].map(|rotate| {
             let params = SolverParams {
                 max_iterations: 20_000,
                 force_tolerance: 1e-7,
@@ -1241,27 +1235,14 @@ mod tests {
                 rotate_edges: rotate,
                 ..SolverParams::default()
             };
-            let mut total = 0;
-            for k in 1..=10 {
-                let loads = Loads {
-                    forces: vec![(tip, Vec3::new(0.0, 0.0, -force * k as f64 / 10.0))],
-                    end_moment: None,
-                };
-                let r = rod.solve(&loads, None, &[], &params, &mut ws).unwrap();
-                assert!(r.converged, "rotate {rotate}, increment {k}: {r:?}");
-                total += r.iterations;
-            }
-            tips.push(rod.x[tip]);
-            iterations.push(total);
-        }
-        eprintln!(
-            "tips {tips:?}, iterations added {} turned {}",
-            iterations[0], iterations[1]
-        );
+            crate::sim::validate::cantilever_tip_with(100.0, 1.0, 1e-3, 50, &params)
+                .unwrap_or_else(|| panic!("rotate {rotate}: a solve failed or did not converge"))
+        });
+        eprintln!("tips {added:?} / {turned:?}, iterations added {it_added} turned {it_turned}");
         // Within what the force tolerance leaves along the softest mode (EI/L³ = 1e-6 N/mm:
         // 1e-7 N ≈ 0.1 mm at worst); measured 2e-3 mm of an 81 mm deflection.
-        assert!((tips[0] - tips[1]).norm() < 1e-2, "{tips:?}");
-        assert!(iterations[1] < iterations[0], "{iterations:?}");
+        assert!((added - turned).norm() < 1e-2, "{added:?} vs {turned:?}");
+        assert!(it_turned < it_added, "{it_turned} vs {it_added}");
     }
 
     /// The smoothed penalty: force = dE/dp and stiffness = dF/dp (central differences), both

@@ -76,10 +76,24 @@ fn solve_ok(rod: &mut Rod, loads: &Loads, params: &SolverParams, ws: &mut Worksp
 /// Tip displacement (mm) of a cantilever under a dead transverse tip force F (N) along −z,
 /// loaded in 10 equal steps (continuation, as an experiment would); NaN if a solve fails.
 pub fn cantilever_tip(length: f64, ei: f64, force: f64, segments: usize) -> Vec3 {
+    cantilever_tip_with(length, ei, force, segments, &tight())
+        .map_or(Vec3::repeat(f64::NAN), |(tip, _)| tip)
+}
+
+/// [`cantilever_tip`] with these solver settings: the tip and the iterations of all 10
+/// increments, None if a solve fails or does not converge.
+pub fn cantilever_tip_with(
+    length: f64,
+    ei: f64,
+    force: f64,
+    segments: usize,
+    params: &SolverParams,
+) -> Option<(Vec3, usize)> {
     let mut rod = straight_cantilever(length, segments, ei);
     let mut ws = Workspace::default();
     let tip = rod.len() - 1;
     let increments = 10;
+    let mut iterations = 0;
     for k in 1..=increments {
         let loads = Loads {
             forces: vec![(
@@ -88,11 +102,12 @@ pub fn cantilever_tip(length: f64, ei: f64, force: f64, segments: usize) -> Vec3
             )],
             end_moment: None,
         };
-        if !solve_ok(&mut rod, &loads, &tight(), &mut ws) {
-            return Vec3::repeat(f64::NAN);
+        match rod.solve(&loads, None, &[], params, &mut ws) {
+            Ok(r) if r.converged => iterations += r.iterations,
+            _ => return None,
         }
     }
-    rod.x[tip]
+    Some((rod.x[tip], iterations))
 }
 
 /// All beam-theory cases (cantilever small and large deflection, end moment, J-tip recovery,
