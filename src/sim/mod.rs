@@ -71,8 +71,8 @@ pub struct SimConfig {
     #[serde(default = "default_max_step")]
     pub max_step_mm: f64,
     /// Trial points turn the rod's edges instead of adding the step to the nodes, see
-    /// [`rod::SolverParams::rotate_edges`] (off: the shipped demos, models and runs).
-    #[serde(default)]
+    /// [`rod::SolverParams::rotate_edges`] (on by default since 2026-12-19).
+    #[serde(default = "default_true")]
     pub rotate_edges: bool,
     /// Width of the smoothed onset of the wall penalty (mm; 0 = plain penalty), see
     /// [`rod::Contact::energy`].
@@ -147,7 +147,7 @@ fn default_splits() -> usize {
 }
 
 fn default_max_step() -> f64 {
-    0.5
+    1.0
 }
 
 fn default_wire_lead() -> f64 {
@@ -168,7 +168,7 @@ impl Default for SimConfig {
             force_tolerance_n: default_force_tolerance(),
             step_tolerance_mm: 0.0,
             max_step_mm: default_max_step(),
-            rotate_edges: false,
+            rotate_edges: true,
             contact_smoothing_mm: 0.05,
             wall_blend_mm: 0.25,
             max_substep_splits: default_splits(),
