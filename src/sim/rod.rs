@@ -247,7 +247,7 @@ pub struct SolverParams {
     /// with the stretch penalty EA/l that is a tension of EA·δ²/2l² (0.007 N for δ =
     /// 0.013 mm, l = 1.5 mm, EA = 200 N), which kept the wire's tip node above the force
     /// tolerance for most of the iterations of a navigation solve. Same equilibria, shorter
-    /// path to them.
+    /// path to them. Not used with a [`RestShape`] (torsion): there the trial adds the step.
     pub rotate_edges: bool,
 }
 
@@ -906,7 +906,10 @@ impl Rod {
                     lambda *= 10.0;
                     continue;
                 }
-                self.fill_trial(ws, nf, scale, params.rotate_edges);
+                // Turned edges only for the position-only problem: with hidden variables
+                // (torsion) 2–3 of the 342 substeps of `validate::bent_tube_turn` did not
+                // converge with them (all do with added steps).
+                self.fill_trial(ws, nf, scale, params.rotate_edges && shape.is_none());
                 let mut tq = std::mem::take(&mut ws.tq);
                 let mut rk = std::mem::take(&mut ws.rest_trial);
                 // Without hidden variables the trial keeps the current rest curvature.
