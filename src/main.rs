@@ -160,6 +160,13 @@ enum Command {
         /// Print the episodes and metrics as JSON.
         #[arg(long)]
         json: bool,
+        /// Sample actions from the policy (as in exploration) instead of the paper's
+        /// deterministic tanh(mean); episode i draws with seed --seed + i.
+        #[arg(long)]
+        stochastic: bool,
+        /// Seed of the sampled actions (with --stochastic).
+        #[arg(long, default_value_t = 0, requires = "stochastic")]
+        seed: u64,
     },
     /// The paper's Tables 1 and 2 (with the paper's numbers beside ours, mean ± 95 % CI over
     /// seeds, paired t-tests per held-out target) and Figs. 2-4 from run directories; writes
@@ -562,6 +569,8 @@ fn main() -> ExitCode {
             plot,
             json,
             anatomies,
+            stochastic,
+            seed,
         } => cli::train::eval(&cli::train::EvalArgs {
             policy: &policy,
             episodes,
@@ -570,6 +579,11 @@ fn main() -> ExitCode {
             threads,
             plot: plot.as_deref(),
             json,
+            acting: if stochastic {
+                mtnav::train::Acting::Sampled { seed }
+            } else {
+                mtnav::train::Acting::Deterministic
+            },
         }),
         Command::Report {
             runs,

@@ -13,8 +13,8 @@ use mtnav::env::{ACT_DIM, MtEnv, Reward, RewardContext, TargetRef, Tracking};
 use mtnav::rl::PolicyModel;
 use mtnav::train::rundir::{self, CheckpointState};
 use mtnav::train::{
-    Event, RewardKind, SHAPING_ALPHA, TrainConfig, TrainError, evaluate_heldout, make_reward,
-    make_reward_with, train_run,
+    Acting, Event, RewardKind, SHAPING_ALPHA, TrainConfig, TrainError, evaluate_heldout,
+    evaluate_set_acting, make_reward, make_reward_with, train_run,
 };
 
 fn tmp_dir(name: &str) -> PathBuf {
@@ -209,6 +209,45 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
     // Deterministic: the same numbers on one thread.
     let s1 = evaluate_heldout(&policy, &env, 3, 1, false).unwrap();
     assert_eq!(s1.path_ratio_pct, s.path_ratio_pct);
+    // Sampled actions: reproducible from the seed on any number of threads, and not the
+    // deterministic episodes.
+    let envs = std::slice::from_ref(&env);
+    let sampled = |seed, threads| {
+        evaluate_set_acting(&policy, envs, 3, threads, false, Acting::Sampled { seed }).unwrap()
+    };
+    let outcome = |s: &mtnav::train::EvalSummary| -> Vec<(usize, u64)> {
+        s.episodes
+            .iter()
+            .map(|e| (e.steps, e.path_ratio.to_bits()))
+            .collect()
+    };
+    let (a, b) = (sampled(7, 1), sampled(7, 2));
+    assert_eq!(outcome(&a), outcome(&b));
+    assert_ne!(
+        outcome(&a),
+        outcome(&s1),
+        "sampled differs from deterministic"
+    );
+    assert_ne!(outcome(&a), outcome(&sampled(8, 1)), "the seed matters");
+    // Every evaluation's policy is kept: one file per eval.csv row, named by its step.
+    let mut kept: Vec<String> = std::fs::read_dir(run.join("evals"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".safetensors"))
+        .collect();
+    kept.sort();
+    let want: Vec<String> = evals
+        .iter()
+        .map(|r| {
+            format!(
+                "step-{:09}.safetensors",
+                r[col("step")].parse::<u64>().unwrap()
+            )
+        })
+        .collect();
+    assert_eq!(kept, want);
+    PolicyModel::load(&run.join("evals").join(&want[0])).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
 

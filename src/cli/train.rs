@@ -12,7 +12,7 @@ use mtnav::rl::PolicyModel;
 use mtnav::train::anatomies;
 use mtnav::train::config::MAX_WORKERS;
 use mtnav::train::{
-    AnatomiesConfig, Event, RewardKind, TrainConfig, evaluate_heldout, evaluate_set, train_run,
+    Acting, AnatomiesConfig, Event, RewardKind, TrainConfig, evaluate_set_acting, train_run,
 };
 
 /// Arguments of `mtnav train`.
@@ -220,6 +220,16 @@ pub struct EvalArgs<'a> {
     pub threads: usize,
     pub plot: Option<&'a Path>,
     pub json: bool,
+    /// The paper's deterministic actions, or sampled ones (`--stochastic`).
+    pub acting: Acting,
+}
+
+/// How the evaluation acted, for the summary line.
+fn acting_label(acting: Acting) -> String {
+    match acting {
+        Acting::Deterministic => "deterministic policy".into(),
+        Acting::Sampled { seed } => format!("stochastic policy (sampled actions, seed {seed})"),
+    }
 }
 
 /// Re-evaluates a saved policy on the held-out targets and prints the paper's metrics; the
@@ -256,21 +266,23 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
     if let Some(items) = items {
         return eval_set(a, &policy, env, &items, tracking);
     }
-    let s = evaluate_heldout(
+    let s = evaluate_set_acting(
         &policy,
-        &env,
+        std::slice::from_ref(&env),
         a.episodes.unwrap_or(100),
         a.threads,
         a.plot.is_some(),
+        a.acting,
     )?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&s)?)?;
     } else {
         outln!(
-            "{}: {} episodes on the {} held-out targets, {tracking} tracking, deterministic policy ({:.1} s)",
+            "{}: {} episodes on the {} held-out targets, {tracking} tracking, {} ({:.1} s)",
             a.policy.display(),
             s.episodes.len(),
             mtnav::train::eval_targets(&env).len(),
+            acting_label(a.acting),
             s.wall_s
         )?;
         print_metrics(&s)?;
@@ -367,7 +379,7 @@ fn eval_set(
         .map(|e| mtnav::train::eval_targets(e).len())
         .collect();
     let episodes = a.episodes.unwrap_or(per_anatomy.iter().sum());
-    let s = evaluate_set(policy, &envs, episodes, a.threads, false)?;
+    let s = evaluate_set_acting(policy, &envs, episodes, a.threads, false, a.acting)?;
     let by_anatomy = mtnav::train::eval::group_summaries(&s.episodes, |e| Some(e.anatomy.clone()));
     let by_type = mtnav::train::eval::group_summaries(&s.episodes, |e| {
         Some(anatomies::type_label(&e.anatomy))
@@ -381,10 +393,11 @@ fn eval_set(
         return outln!("{}", serde_json::to_string_pretty(&v)?).map_err(Into::into);
     }
     outln!(
-        "{}: {} episodes over {}, {tracking} tracking, deterministic policy ({:.1} s; anatomies built in {build_s:.1} s)",
+        "{}: {} episodes over {}, {tracking} tracking, {} ({:.1} s; anatomies built in {build_s:.1} s)",
         a.policy.display(),
         s.episodes.len(),
         anatomies::describe(&envs),
+        acting_label(a.acting),
         s.wall_s
     )?;
     print_metrics(&s)?;

@@ -133,6 +133,35 @@ pub fn evaluate_set<A: Act + Sync + ?Sized>(
     threads: usize,
     record_trajectories: bool,
 ) -> Result<EvalSummary, TrainError> {
+    evaluate_set_acting(
+        policy,
+        envs,
+        episodes,
+        threads,
+        record_trajectories,
+        Acting::Deterministic,
+    )
+}
+
+/// How evaluation episodes choose actions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Acting {
+    /// `tanh(μ)`, the paper's evaluation.
+    Deterministic,
+    /// Sampled from the policy (tanh-squashed Gaussian), as in exploration; episode `i` draws
+    /// from a generator seeded with `seed + i`, so the result does not depend on threads.
+    Sampled { seed: u64 },
+}
+
+/// [`evaluate_set`] with deterministic or sampled actions.
+pub fn evaluate_set_acting<A: Act + Sync + ?Sized>(
+    policy: &A,
+    envs: &[MtEnv],
+    episodes: usize,
+    threads: usize,
+    record_trajectories: bool,
+    acting: Acting,
+) -> Result<EvalSummary, TrainError> {
     let t0 = std::time::Instant::now();
     let plan = super::anatomies::schedule(envs, Split::Test, episodes);
     if plan.is_empty() {
@@ -152,6 +181,7 @@ pub fn evaluate_set<A: Act + Sync + ?Sized>(
         EVAL_SEED,
         threads,
         record_trajectories,
+        acting,
         t0,
     )
 }
@@ -164,11 +194,20 @@ fn evaluate_plan<A: Act + Sync + ?Sized>(
     seed0: u64,
     threads: usize,
     record_trajectories: bool,
+    acting: Acting,
     t0: std::time::Instant,
 ) -> Result<EvalSummary, TrainError> {
     let eps = parallel_episodes(envs, plan.len(), threads, |envs, i| {
         let (a, target) = &plan[i];
-        run_eval_episode(policy, &mut envs[*a], target, i, seed0, record_trajectories)
+        run_eval_episode(
+            policy,
+            &mut envs[*a],
+            target,
+            i,
+            seed0,
+            record_trajectories,
+            acting,
+        )
     })?;
     Ok(summarise(eps, t0.elapsed().as_secs_f64()))
 }
@@ -224,7 +263,17 @@ pub fn evaluate_validation<A: Act + Sync + ?Sized>(
     if plan.is_empty() {
         return Ok(None);
     }
-    evaluate_plan(policy, envs, &plan, VALIDATION_SEED, threads, false, t0).map(Some)
+    evaluate_plan(
+        policy,
+        envs,
+        &plan,
+        VALIDATION_SEED,
+        threads,
+        false,
+        Acting::Deterministic,
+        t0,
+    )
+    .map(Some)
 }
 
 /// Runs episodes `0..n` split over `threads` threads (0 = one per core), each thread with its
@@ -294,9 +343,14 @@ fn run_eval_episode<A: Act + ?Sized>(
     index: usize,
     seed0: u64,
     record: bool,
+    acting: Acting,
 ) -> Result<EvalEpisode, TrainError> {
     use rand::SeedableRng;
-    let mut rng = rand::rngs::StdRng::seed_from_u64(0); // unused: deterministic acting
+    let (deterministic, rng_seed) = match acting {
+        Acting::Deterministic => (true, 0), // the generator is then unused
+        Acting::Sampled { seed } => (false, seed.wrapping_add(index as u64)),
+    };
+    let mut rng = rand::rngs::StdRng::seed_from_u64(rng_seed);
     let obs0 = env.reset_to(target, seed0 + index as u64)?;
     let mut obs: Vec<f32> = obs0.iter().map(|&x| x as f32).collect();
     let mut state = policy.initial_state();
@@ -307,7 +361,7 @@ fn run_eval_episode<A: Act + ?Sized>(
     }
     let mut ret = 0.0;
     loop {
-        let a = policy.act(&obs, &mut state, true, &mut rng);
+        let a = policy.act(&obs, &mut state, deterministic, &mut rng);
         let mut act = [0.0f64; ACT_DIM];
         for (x, y) in act.iter_mut().zip(&a) {
             *x = f64::from(*y);

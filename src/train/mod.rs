@@ -20,7 +20,10 @@ pub mod trainer;
 pub use anatomies::AnatomiesConfig;
 pub use config::{RewardKind, TrainConfig};
 pub use error::TrainError;
-pub use eval::{EvalEpisode, EvalSummary, eval_targets, evaluate_heldout, evaluate_set};
+pub use eval::{
+    Acting, EvalEpisode, EvalSummary, eval_targets, evaluate_heldout, evaluate_set,
+    evaluate_set_acting,
+};
 pub use expert::{ExpertConfig, ExpertStats, expert_replay, expert_replay_set};
 pub use reward::{SHAPING_ALPHA, load_irl, make_reward, make_reward_with};
 pub use rundir::{BestEval, CheckpointState};

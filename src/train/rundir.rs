@@ -18,6 +18,7 @@
 //!                          one chosen on validation, with its held-out metrics
 //!   final.safetensors (+ .json)   policy at the end of the run
 //!   trajectories/eval-STEP.csv    tip trajectories of every evaluation episode
+//!   evals/step-STEP.safetensors (+ .json)   the policy of every evaluation (~0.4 MB each)
 //!   expert.json            what the scripted-expert replay holds (with `[expert]` on)
 //!   anatomies/ID/          generated anatomies of `[anatomies]` (written once, reused on resume)
 //! ```
@@ -349,13 +350,22 @@ pub fn truncate_after(run_dir: &Path, step: u64, anatomy: &str) -> Result<(), Tr
         }
         write_atomic(&p, out.as_bytes())?;
     }
-    if let Ok(rd) = std::fs::read_dir(run_dir.join("trajectories")) {
+    // Per-evaluation files: trajectories/eval-STEP.csv, evals/step-STEP.safetensors (+ .json).
+    for (dir, prefix, suffixes) in [
+        ("trajectories", "eval-", &[".csv"][..]),
+        ("evals", "step-", &[".safetensors", ".json"][..]),
+    ] {
+        let Ok(rd) = std::fs::read_dir(run_dir.join(dir)) else {
+            continue;
+        };
         for e in rd.flatten() {
             let name = e.file_name().to_string_lossy().into_owned();
-            let s = name
-                .strip_prefix("eval-")
-                .and_then(|n| n.strip_suffix(".csv"))
-                .and_then(|n| n.parse::<u64>().ok());
+            let s = name.strip_prefix(prefix).and_then(|n| {
+                suffixes
+                    .iter()
+                    .find_map(|x| n.strip_suffix(x))
+                    .and_then(|n| n.parse::<u64>().ok())
+            });
             if s.is_some_and(|s| s > step) {
                 let _ = std::fs::remove_file(e.path());
             }
@@ -490,6 +500,14 @@ pub fn write_trajectories(
 }
 
 /// `runs/NAME/trajectories/eval-STEP.csv`.
+/// The policy evaluated at `step` (embedder + head, as best.safetensors), kept for every
+/// evaluation so a run's swings can be studied afterwards (e.g. `mtnav eval --stochastic`).
+pub fn eval_policy_path(run_dir: &Path, step: u64) -> PathBuf {
+    run_dir
+        .join("evals")
+        .join(format!("step-{step:09}.safetensors"))
+}
+
 pub fn trajectory_path(run_dir: &Path, step: u64) -> PathBuf {
     run_dir
         .join("trajectories")

@@ -636,6 +636,11 @@ impl Learner {
         let t0 = Instant::now();
         // The averaged policy with `polyak_policy_tau > 0`, else the online one.
         let policy = self.sac.eval_policy();
+        let kept = rundir::eval_policy_path(&self.run_dir, self.step);
+        if let Some(dir) = kept.parent() {
+            std::fs::create_dir_all(dir).map_err(io(dir, "cannot create directory"))?;
+        }
+        policy.save(&kept)?;
         let s: EvalSummary = evaluate_set(
             &policy,
             &self.eval_envs,
