@@ -106,8 +106,15 @@ fn dense_gradients() {
 }
 
 fn check_mlp(act: Activation, out: Activation, seed: u64) {
+    check_mlp_ln(act, out, seed, false);
+}
+
+fn check_mlp_ln(act: Activation, out: Activation, seed: u64, layer_norm: bool) {
     let mut rng = StdRng::seed_from_u64(seed);
     let mut mlp = Mlp::new(&[4, 7, 6, 3], act, out, &mut rng);
+    if layer_norm {
+        mlp = mlp.with_layer_norm();
+    }
     let mut x = rand_mat(&mut rng, 5, 4);
     let r = rand_mat(&mut rng, 5, 3);
     let mut loss = |m: &mut Mlp, x: &Mat<f32>| dot(m.forward(x.as_ref()), &r);
@@ -119,7 +126,7 @@ fn check_mlp(act: Activation, out: Activation, seed: u64) {
             .to_owned()
     };
     check_module(
-        &format!("mlp {act:?}/{out:?}"),
+        &format!("mlp {act:?}/{out:?} layer norm {layer_norm}"),
         &mut mlp,
         &mut x,
         &mut loss,
@@ -138,18 +145,66 @@ fn mlp_tanh_gradients() {
 }
 
 #[test]
+fn mlp_layer_norm_gradients() {
+    check_mlp_ln(Activation::Relu, Activation::Identity, 6, true);
+    check_mlp_ln(Activation::Tanh, Activation::Identity, 7, true);
+}
+
+#[test]
 fn mlp_forward_vec_matches_batch() {
-    let mut rng = StdRng::seed_from_u64(4);
-    let mut mlp = Mlp::new(&[3, 8, 2], Activation::Relu, Activation::Tanh, &mut rng);
-    let x = rand_mat(&mut rng, 2, 3);
-    let y = mlp.forward(x.as_ref()).to_owned();
-    for b in 0..2 {
-        let row: Vec<f32> = (0..3).map(|j| x[(b, j)]).collect();
-        let v = mlp.forward_vec(&row);
-        for j in 0..2 {
-            assert!((v[j] - y[(b, j)]).abs() < 1e-5);
+    for layer_norm in [false, true] {
+        let mut rng = StdRng::seed_from_u64(4);
+        let mut mlp = Mlp::new(&[3, 8, 5, 2], Activation::Relu, Activation::Tanh, &mut rng);
+        if layer_norm {
+            mlp = mlp.with_layer_norm();
+        }
+        let x = rand_mat(&mut rng, 2, 3);
+        let y = mlp.forward(x.as_ref()).to_owned();
+        for b in 0..2 {
+            let row: Vec<f32> = (0..3).map(|j| x[(b, j)]).collect();
+            let v = mlp.forward_vec(&row);
+            for j in 0..2 {
+                assert!((v[j] - y[(b, j)]).abs() < 1e-5, "layer norm {layer_norm}");
+            }
         }
     }
+}
+
+/// A layer-normalised hidden layer's pre-activations have zero mean and unit variance per
+/// sample, whatever the input's scale.
+#[test]
+fn layer_norm_normalises_each_sample() {
+    let mut rng = StdRng::seed_from_u64(8);
+    let mut mlp = Mlp::new(
+        &[3, 16, 1],
+        Activation::Identity,
+        Activation::Identity,
+        &mut rng,
+    )
+    .with_layer_norm();
+    let mut x = rand_mat(&mut rng, 4, 3);
+    let y_small = mlp.forward(x.as_ref()).to_owned();
+    for j in 0..3 {
+        for i in 0..4 {
+            x[(i, j)] *= 1000.0;
+        }
+    }
+    let y_big = mlp.forward(x.as_ref()).to_owned();
+    // Without a bias the hidden layer is linear in x, so normalisation removes the scale
+    // (up to the bias, small against 1000 x).
+    for i in 0..4 {
+        assert!(
+            (y_small[(i, 0)] - y_big[(i, 0)]).abs() < 0.5,
+            "{y_small:?} {y_big:?}"
+        );
+    }
+    let plain = Mlp::new(
+        &[3, 16, 1],
+        Activation::Identity,
+        Activation::Identity,
+        &mut rng,
+    );
+    assert!(!plain.layer_norm());
 }
 
 /// LSTM over T = 6 steps, B = 3 sequences, with left padding (sequence 1 starts at t = 2),

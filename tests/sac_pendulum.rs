@@ -32,3 +32,30 @@ fn sac_mlp_learns_pendulum() {
     );
     assert!(after.mean_return > before + 300.0);
 }
+
+/// The same budget with layer-normalised critics (`critic_layer_norm`) learns it too.
+#[test]
+fn sac_with_layer_norm_critics_learns_pendulum() {
+    let cfg = SacConfig {
+        total_steps: 6_000,
+        hidden: vec![64, 64],
+        eval_every: 0,
+        critic_layer_norm: true,
+        ..SacConfig::default()
+    };
+    let mut env = Pendulum::new();
+    let mut agent = Sac::new(&cfg, env.obs_dim(), env.act_dim());
+    assert!(agent.q1.layer_norm() && agent.q1_target.layer_norm());
+    let before = evaluate(&agent, &mut Pendulum::new(), 10, 1_000_000).mean_return;
+    train(&mut agent, &mut env, |_, _| Control::Continue);
+    let after = evaluate(&agent, &mut Pendulum::new(), 10, 1_000_000);
+    eprintln!(
+        "Pendulum MLP, LayerNorm critics: before {before:.1}, after {:.1} ± {:.1}",
+        after.mean_return, after.std_return
+    );
+    assert!(
+        after.mean_return >= -400.0,
+        "mean deterministic return {:.1} < -400",
+        after.mean_return
+    );
+}

@@ -20,6 +20,79 @@ pub struct Mlp {
     acts: Vec<Mat<f32>>,
     /// `grads[l]` = ∂L/∂(input of layer l); `grads[L]` holds the upstream gradient.
     grads: Vec<Mat<f32>>,
+    /// Layer normalisation of every hidden layer's pre-activation (no learned scale or
+    /// shift; Ba et al. 2016), as in critics with LayerNorm (Ball et al. 2023, RLPD).
+    layer_norm: bool,
+    /// With `layer_norm`: per hidden layer, the normalised pre-activation `[B, h]` and each
+    /// row's 1 / σ.
+    normed: Vec<(Mat<f32>, Vec<f32>)>,
+}
+
+/// Variance floor of the layer normalisation.
+const LN_EPS: f32 = 1e-5;
+
+/// Normalises each row of `z` `[B, h]` in place to zero mean and unit variance; stores the
+/// result and each row's 1 / σ in `cache`.
+fn layer_norm_rows(z: &mut Mat<f32>, cache: &mut (Mat<f32>, Vec<f32>)) {
+    let (b, h) = z.shape();
+    let mut mean = vec![0.0f32; b];
+    for j in 0..h {
+        for (m, v) in mean.iter_mut().zip(z.col_as_slice(j)) {
+            *m += v;
+        }
+    }
+    mean.iter_mut().for_each(|m| *m /= h as f32);
+    let mut var = vec![0.0f32; b];
+    for j in 0..h {
+        for ((s, v), m) in var.iter_mut().zip(z.col_as_slice(j)).zip(&mean) {
+            *s += (v - m) * (v - m);
+        }
+    }
+    let inv: Vec<f32> = var
+        .iter()
+        .map(|s| 1.0 / (s / h as f32 + LN_EPS).sqrt())
+        .collect();
+    for j in 0..h {
+        for ((v, m), i) in z.col_as_slice_mut(j).iter_mut().zip(&mean).zip(&inv) {
+            *v = (*v - m) * i;
+        }
+    }
+    ensure_shape(&mut cache.0, b, h);
+    cache.0.copy_from(z.as_ref());
+    cache.1 = inv;
+}
+
+/// Backward of [`layer_norm_rows`]: `g` = ∂L/∂ẑ becomes ∂L/∂z =
+/// (1/σ)·(g − mean(g) − ẑ·mean(g ⊙ ẑ)), means over each row.
+fn layer_norm_backward(g: &mut Mat<f32>, cache: &(Mat<f32>, Vec<f32>)) {
+    let (b, h) = g.shape();
+    let (zhat, inv) = cache;
+    let (mut mg, mut mgz) = (vec![0.0f32; b], vec![0.0f32; b]);
+    for j in 0..h {
+        let zc = zhat.col_as_slice(j);
+        for (((a, c), gv), zv) in mg
+            .iter_mut()
+            .zip(mgz.iter_mut())
+            .zip(g.col_as_slice(j))
+            .zip(zc)
+        {
+            *a += gv;
+            *c += gv * zv;
+        }
+    }
+    for j in 0..h {
+        let zc = zhat.col_as_slice(j);
+        for ((((gv, zv), a), c), i) in g
+            .col_as_slice_mut(j)
+            .iter_mut()
+            .zip(zc)
+            .zip(&mg)
+            .zip(&mgz)
+            .zip(inv)
+        {
+            *gv = i * (*gv - a / h as f32 - zv * c / h as f32);
+        }
+    }
 }
 
 impl Mlp {
@@ -42,7 +115,27 @@ impl Mlp {
             out_act,
             acts: (0..=n).map(|_| Mat::zeros(0, 0)).collect(),
             grads: (0..=n).map(|_| Mat::zeros(0, 0)).collect(),
+            layer_norm: false,
+            normed: Vec::new(),
         }
+    }
+
+    /// The same network with every hidden layer's pre-activation layer-normalised.
+    pub fn with_layer_norm(mut self) -> Self {
+        self.layer_norm = true;
+        self.normed = (1..self.layers.len())
+            .map(|_| (Mat::zeros(0, 0), Vec::new()))
+            .collect();
+        self
+    }
+
+    /// Whether hidden layers are layer-normalised ([`Mlp::with_layer_norm`]).
+    pub fn layer_norm(&self) -> bool {
+        self.layer_norm
+    }
+
+    fn normalised(&self, l: usize) -> bool {
+        self.layer_norm && l + 1 < self.layers.len()
     }
 
     /// Layer widths `[in, h1, …, out]`.
@@ -89,8 +182,12 @@ impl Mlp {
     pub fn forward_cached_input(&mut self) -> MatRef<'_, f32> {
         for l in 0..self.layers.len() {
             let act = self.act_of(l);
+            let norm = self.normalised(l);
             let (lo, hi) = self.acts.split_at_mut(l + 1);
             self.layers[l].forward(lo[l].as_ref(), &mut hi[0]);
+            if norm {
+                layer_norm_rows(&mut hi[0], &mut self.normed[l]);
+            }
             act.forward_inplace(&mut hi[0]);
         }
         self.output()
@@ -120,8 +217,12 @@ impl Mlp {
         self.grads[n].copy_from(dy);
         for l in (0..n).rev() {
             let act = self.act_of(l);
+            let norm = self.normalised(l);
             let (glo, ghi) = self.grads.split_at_mut(l + 1);
             act.backward_inplace(self.acts[l + 1].as_ref(), &mut ghi[0]);
+            if norm {
+                layer_norm_backward(&mut ghi[0], &self.normed[l]);
+            }
             let dx = if l > 0 || input_grad {
                 Some(&mut glo[l])
             } else {
@@ -142,6 +243,13 @@ impl Mlp {
         for (l, layer) in self.layers.iter().enumerate() {
             let mut next = vec![0.0f32; layer.out_dim()];
             layer.forward_vec(&cur, &mut next);
+            if self.normalised(l) {
+                let h = next.len() as f32;
+                let mean = next.iter().sum::<f32>() / h;
+                let var = next.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / h;
+                let inv = 1.0 / (var + LN_EPS).sqrt();
+                next.iter_mut().for_each(|v| *v = (*v - mean) * inv);
+            }
             self.act_of(l).forward_slice(&mut next);
             cur = next;
         }

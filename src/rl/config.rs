@@ -66,6 +66,11 @@ pub struct SacConfig {
     /// 0.56–0.63 over 250 k steps of the shipped defaults, the entropy held on its target
     /// (docs/training/README.md); a cap keeps the entropy bonus from growing against the reward.
     pub alpha_max: f32,
+    /// Layer normalisation of the critics' hidden layers (not in the paper; off by default):
+    /// bounds the critics' features against the Q over-estimation and rising critic loss seen
+    /// in the runs that degraded late (Ball et al. 2023, "Efficient Online RL with Offline
+    /// Data", RLPD). Targets are clones, so they have it too.
+    pub critic_layer_norm: bool,
     /// Target entropy; `None` = −dim(A).
     pub target_entropy: Option<f32>,
     /// Hidden widths of each critic and of the policy head.
@@ -114,6 +119,7 @@ impl Default for SacConfig {
             alpha_lr: 1e-3,
             init_alpha: 1.0,
             alpha_max: 0.0,
+            critic_layer_norm: false,
             target_entropy: None,
             hidden: vec![256, 256],
             embedder: EmbedderKind::Mlp,

@@ -134,11 +134,12 @@ fn build_policy(emb_dim: usize, hidden: &[usize], act_dim: usize, rng: &mut StdR
     Mlp::new(&sizes, Activation::Relu, Activation::Identity, rng)
 }
 
-fn build_critic(in_dim: usize, hidden: &[usize], rng: &mut StdRng) -> Mlp {
+fn build_critic(in_dim: usize, hidden: &[usize], layer_norm: bool, rng: &mut StdRng) -> Mlp {
     let mut sizes = vec![in_dim];
     sizes.extend_from_slice(hidden);
     sizes.push(1);
-    Mlp::new(&sizes, Activation::Relu, Activation::Identity, rng)
+    let q = Mlp::new(&sizes, Activation::Relu, Activation::Identity, rng);
+    if layer_norm { q.with_layer_norm() } else { q }
 }
 
 /// One action from embedder + policy head (shared by [`Sac`] and [`PolicyModel`]).
@@ -380,8 +381,8 @@ impl Sac {
         let mut rng = StdRng::seed_from_u64(cfg.seed);
         let embedder = build_embedder(cfg.embedder, cfg.embedder_size, obs_dim, &mut rng);
         let e = embedder.out_dim();
-        let q1 = build_critic(e + act_dim, &cfg.hidden, &mut rng);
-        let q2 = build_critic(e + act_dim, &cfg.hidden, &mut rng);
+        let q1 = build_critic(e + act_dim, &cfg.hidden, cfg.critic_layer_norm, &mut rng);
+        let q2 = build_critic(e + act_dim, &cfg.hidden, cfg.critic_layer_norm, &mut rng);
         let policy = build_policy(e, &cfg.hidden, act_dim, &mut rng);
         let z = || Mat::zeros(0, 0);
         let averaged = (cfg.polyak_policy_tau > 0.0).then(|| AveragedPolicy {
