@@ -187,6 +187,7 @@ pub fn evaluate_set_acting<A: Act + Sync + ?Sized>(
 }
 
 /// Runs episode `i` of `plan` (anatomy index, target) with reset seed `seed0 + i`.
+#[allow(clippy::too_many_arguments)]
 fn evaluate_plan<A: Act + Sync + ?Sized>(
     policy: &A,
     envs: &[MtEnv],
