@@ -42,24 +42,24 @@ fn layer_norm_rows(z: &mut Mat<f32>, cache: &mut (Mat<f32>, Vec<f32>)) {
         }
     }
     mean.iter_mut().for_each(|m| *m /= h as f32);
-    let mut var = vec![0.0f32; b];
+    // The row variances, then 1 / σ, in the cache's buffer.
+    let inv = &mut cache.1;
+    inv.clear();
+    inv.resize(b, 0.0);
     for j in 0..h {
-        for ((s, v), m) in var.iter_mut().zip(z.col_as_slice(j)).zip(&mean) {
+        for ((s, v), m) in inv.iter_mut().zip(z.col_as_slice(j)).zip(&mean) {
             *s += (v - m) * (v - m);
         }
     }
-    let inv: Vec<f32> = var
-        .iter()
-        .map(|s| 1.0 / (s / h as f32 + LN_EPS).sqrt())
-        .collect();
+    inv.iter_mut()
+        .for_each(|s| *s = 1.0 / (*s / h as f32 + LN_EPS).sqrt());
     for j in 0..h {
-        for ((v, m), i) in z.col_as_slice_mut(j).iter_mut().zip(&mean).zip(&inv) {
+        for ((v, m), i) in z.col_as_slice_mut(j).iter_mut().zip(&mean).zip(inv.iter()) {
             *v = (*v - m) * i;
         }
     }
     ensure_shape(&mut cache.0, b, h);
     cache.0.copy_from(z.as_ref());
-    cache.1 = inv;
 }
 
 /// Backward of [`layer_norm_rows`]: `g` = ∂L/∂ẑ becomes ∂L/∂z =

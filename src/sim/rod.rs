@@ -758,6 +758,10 @@ impl Rod {
         // The hidden energy of the current iterate (0 without a RestShape).
         let mut hidden = 0.0;
         ws.modes.active = [false; 2];
+        // Turned edges only for the position-only problem: with hidden variables (torsion)
+        // 2–3 of the 342 substeps of `validate::bent_tube_turn` did not converge with them
+        // (all do with added steps).
+        let rotate = params.rotate_edges && shape.is_none();
         for it in 0..params.max_iterations {
             if let Some(c) = contact.filter(|c| c.self_contact) {
                 let moved = self
@@ -906,10 +910,7 @@ impl Rod {
                     lambda *= 10.0;
                     continue;
                 }
-                // Turned edges only for the position-only problem: with hidden variables
-                // (torsion) 2–3 of the 342 substeps of `validate::bent_tube_turn` did not
-                // converge with them (all do with added steps).
-                self.fill_trial(ws, nf, scale, params.rotate_edges && shape.is_none());
+                self.fill_trial(ws, nf, scale, rotate);
                 let mut tq = std::mem::take(&mut ws.tq);
                 let mut rk = std::mem::take(&mut ws.rest_trial);
                 // Without hidden variables the trial keeps the current rest curvature.
