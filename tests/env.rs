@@ -13,7 +13,7 @@ use mtnav::env::{
 };
 use mtnav::lumen::Lumen;
 use mtnav::rl::Env;
-use mtnav::sim::{DeviceConfig, SimConfig};
+use mtnav::sim::{DeviceConfig, DeviceId, SimConfig};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -82,6 +82,7 @@ fn shipped_config_has_the_paper_defaults() {
     assert_eq!(cfg.target_threshold_mm, 5.0);
     assert_eq!(cfg.tracking_points, 3);
     assert_eq!(cfg.tracking_spacing_mm, 2.0);
+    assert_eq!(cfg.start_rotation_deg, 0.0);
     assert_eq!(cfg.anatomy, Path::new("configs/anatomy/kcl-mt.toml"));
     assert!(cfg.sim.exists() && cfg.guidewire.exists() && cfg.catheter.exists());
 }
@@ -292,6 +293,63 @@ fn same_seed_gives_same_target_and_bit_identical_obs() {
     // A different seed draws a different target (seeds 42 and 43 differ in kcl-mt).
     let (t3, _, _) = run(43);
     assert_ne!(t1, t3);
+}
+
+#[test]
+fn perturbed_starts_turn_the_devices_by_seed_within_the_bound() {
+    let base = kcl(Tracking::Dual);
+    let target = TargetRef::new("lica", Split::Test, 0);
+    // The shipped config: every seed starts the same (the paper's fixed start).
+    let tip = |env: &mut MtEnv, seed: u64| {
+        env.reset_to(&target, seed).unwrap();
+        (
+            env.sim().rotation(DeviceId::Guidewire),
+            env.info().guidewire_tip,
+        )
+    };
+    let mut env = base.clone();
+    assert_eq!(tip(&mut env, 1), tip(&mut env, 2));
+    assert_eq!(tip(&mut env, 1).0, 0.0);
+    let cfg = EnvConfig {
+        start_rotation_deg: 90.0,
+        ..base.config().clone()
+    };
+    let sim = base.sim();
+    let mut env = MtEnv::new(
+        cfg,
+        base.anatomy().clone(),
+        base.lumen().clone(),
+        sim.device(DeviceId::Guidewire).clone(),
+        sim.device(DeviceId::Catheter).clone(),
+        sim.config().clone(),
+    )
+    .unwrap();
+    let (r1, p1) = tip(&mut env, 1);
+    let (r2, p2) = tip(&mut env, 2);
+    assert_eq!(tip(&mut env, 1), (r1, p1), "same seed, same start");
+    assert_ne!(r1, r2);
+    // The J tip starts in another bending plane: its tip is elsewhere.
+    let d = (Vec3::from(p1) - Vec3::from(p2)).norm();
+    assert!(d > 0.1, "tips {d:.3} mm apart");
+    let angles: Vec<f64> = (0..200)
+        .map(|s| mtnav::env::start_rotation(90.0, s))
+        .flat_map(|[a, b]| [a, b])
+        .collect();
+    let max = angles.iter().fold(0.0f64, |m, a| m.max(a.abs()));
+    assert!(
+        max <= 90f64.to_radians() && max > 80f64.to_radians(),
+        "{max}"
+    );
+    let mean = angles.iter().sum::<f64>() / angles.len() as f64;
+    assert!(mean.abs() < 0.15, "mean {mean}");
+    assert_eq!(mtnav::env::start_rotation(0.0, 7), [0.0; 2]);
+    let e = EnvConfig::parse(Path::new("e.toml"), "start_rotation_deg = 200.0\n")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("e.toml") && e.contains("start_rotation_deg"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -79,6 +79,13 @@ pub struct EnvConfig {
     /// paper's rewards; > 0 trains for gentleness (the paper's future work).
     #[serde(default)]
     pub force_penalty: f64,
+    /// Perturbed starts (not in the paper): at reset each device is turned about its axis by
+    /// an angle drawn uniformly in ±`start_rotation_deg` (deg) from the reset seed, so each
+    /// seed is its own start and evaluations over more episodes than targets measure a
+    /// policy's success rate rather than one deterministic outcome per target. 0 (default) =
+    /// the paper's fixed start (both devices at rotation 0).
+    #[serde(default)]
+    pub start_rotation_deg: f64,
 }
 
 fn default_anatomy() -> PathBuf {
@@ -120,6 +127,7 @@ impl Default for EnvConfig {
             tracking_points: default_points(),
             tracking_spacing_mm: default_spacing(),
             force_penalty: 0.0,
+            start_rotation_deg: 0.0,
         }
     }
 }
@@ -176,6 +184,18 @@ impl EnvConfig {
                 path,
                 "tracking_points",
                 "must be at least 1",
+            ));
+        }
+        if !(self.start_rotation_deg.is_finite()
+            && (0.0..=180.0).contains(&self.start_rotation_deg))
+        {
+            return Err(EnvError::field(
+                path,
+                "start_rotation_deg",
+                format!(
+                    "must be an angle in 0..=180 (deg), found {}",
+                    self.start_rotation_deg
+                ),
             ));
         }
         for (field, value, unit) in [

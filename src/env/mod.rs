@@ -221,14 +221,17 @@ impl MtEnv {
     }
 
     /// Starts an episode navigating to `target`. The simulator's initial state is
-    /// deterministic; `seed` is recorded in the info (and would seed any randomised start).
+    /// deterministic, the same for every seed unless `start_rotation_deg` > 0 (then the seed
+    /// draws both devices' initial rotations, [`start_rotation`]); `seed` is recorded in the
+    /// info.
     pub fn reset_to(&mut self, target: &TargetRef, seed: u64) -> Result<Obs, EnvError> {
         let (region, t) = target.resolve(&self.anatomy)?;
         self.region_idx = region_index(&self.anatomy, region);
         self.target_idx = t.index;
         self.target_point = t.point;
         self.target = target.clone();
-        self.sim.reset();
+        self.sim
+            .reset_turned(start_rotation(self.cfg.start_rotation_deg, seed));
         self.obs.reset(&self.sim, &self.anatomy, &self.target_point);
         let gw = self.sim.tip(DeviceId::Guidewire);
         let path = self.path_length_from(&gw);
@@ -417,6 +420,19 @@ impl MtEnv {
     pub fn is_done(&self) -> bool {
         self.done
     }
+}
+
+/// Both devices' initial rotations (rad, [guidewire, catheter]) for reset `seed`: uniform in
+/// ±`max_deg` degrees, independent of the seed's target draw ([`draw_target`]); zero when
+/// `max_deg` is 0.
+pub fn start_rotation(max_deg: f64, seed: u64) -> [f64; 2] {
+    use rand::{Rng, SeedableRng};
+    if max_deg <= 0.0 {
+        return [0.0; 2];
+    }
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x5747_2a7e_0000_0000);
+    let m = max_deg.to_radians();
+    [rng.random_range(-m..=m), rng.random_range(-m..=m)]
 }
 
 fn region_index(anatomy: &Anatomy, region: &TargetRegion) -> usize {

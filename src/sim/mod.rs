@@ -407,12 +407,18 @@ impl Simulator {
     /// Both devices back to the initial insertion, straight along the insertion direction,
     /// rotation zero, then relaxed (the shaped tips take their rest shape).
     pub fn reset(&mut self) {
+        self.reset_turned([0.0; 2]);
+    }
+
+    /// [`Self::reset`] with each device turned about its axis by `rotation` (rad,
+    /// [guidewire, catheter]): the shaped tips start in those bending planes.
+    pub fn reset_turned(&mut self, rotation: [f64; 2]) {
         let l0 = self.cfg.initial_insertion_mm.max(0.0);
         self.inserted = [
             l0.min(self.devices[0].length_mm),
             l0.min(self.devices[1].length_mm),
         ];
-        self.rotation = [0.0; 2];
+        self.rotation = rotation;
         self.time = 0.0;
         self.s = self.sample();
         self.rod.x = self
@@ -420,7 +426,7 @@ impl Simulator {
             .iter()
             .map(|&s| self.insertion + self.direction * s)
             .collect();
-        self.twist = vec![[0.0; 2]; self.s.len()];
+        self.twist = vec![rotation; self.s.len()];
         self.update_material();
         let slip_ref = self.rod.x.clone();
         let mut params = self.params;
