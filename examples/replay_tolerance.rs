@@ -2,7 +2,7 @@
 //! shipped force tolerance, then its actions replayed open loop
 //! - at a tight solve (1e-6 N and a Newton step ≤ 1e-3 mm), as recorded and with every
 //!   translation speed scaled by 1 − EPS: how sensitive the navigation itself is;
-//! - at the tolerance / 10, / 100 and / 1000: the wire-tip distance to the reference path (its
+//! - at the tolerances (force and Newton step) / 10, / 100 and / 1000: the wire-tip distance to the reference path (its
 //!   maximum, the first step beyond 0.1, 1 and 5 mm, every 10th step) and to the previous
 //!   tolerance's path.
 //!
@@ -145,8 +145,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     let mut previous: Option<Vec<Vec3>> = None;
     for div in [10.0, 100.0, 1000.0] {
+        // Both criteria tighter: the force tolerance and (if set) the Newton-step one.
         let c = SimConfig {
             force_tolerance_n: cfg.force_tolerance_n / div,
+            step_tolerance_mm: cfg.step_tolerance_mm / div,
             ..cfg.clone()
         };
         let (path, work) = bench.replay(&c, &actions, 1.0)?;

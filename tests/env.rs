@@ -332,8 +332,7 @@ fn perturbed_starts_turn_the_devices_by_seed_within_the_bound() {
     let d = (Vec3::from(p1) - Vec3::from(p2)).norm();
     assert!(d > 0.1, "tips {d:.3} mm apart");
     let angles: Vec<f64> = (0..200)
-        .map(|s| mtnav::env::start_rotation(90.0, s))
-        .flat_map(|[a, b]| [a, b])
+        .flat_map(|s| mtnav::env::start_rotation(90.0, s))
         .collect();
     let max = angles.iter().fold(0.0f64, |m, a| m.max(a.abs()));
     assert!(
