@@ -287,7 +287,12 @@ impl ScriptedController {
         let cath_off = !self.route.contains(&cath_pos.branch)
             && (cath_path > self.cath_best_mm + p.catheter_off_mm
                 || lc > self.cath_best_at_mm + WEDGED_PUSH_MM);
-        let cath_may_follow = !cath_off && !off_route && cath_path > p.catheter_stop_mm;
+        // Pushed WEDGED_PUSH_MM on the route without its tip getting on: the catheter body is
+        // looping in the aorta (the wire's support is gone and the pushed length is lost), so
+        // it holds until its tip moves on again.
+        let cath_stalled = lc > self.cath_best_at_mm + WEDGED_PUSH_MM;
+        let cath_may_follow =
+            !cath_off && !cath_stalled && !off_route && cath_path > p.catheter_stop_mm;
         let mut wire = Actuation::default();
         let mut cath = Actuation::default();
         match self.phase {
