@@ -4,8 +4,9 @@
 //! steps, where the failures ended) and the totals per type.
 //!
 //! `cargo run --release --example generated_expert -- [SEEDS] [FIRST_SEED] [EVERY]
-//! [--aim-past-ostium]` (default 5, 0, 1; EVERY = k drives only every k-th held-out target of
-//! each side, for a quick look; the flag sets `ScriptedParams::aim_past_ostium`)
+//! [--centreline-aim]` (default 5, 0, 1; EVERY = k drives only every k-th held-out target of
+//! each side, for a quick look; the flag turns `ScriptedParams::aim_past_ostium` off, the
+//! expert before 2026-12-20)
 
 use std::path::Path;
 use std::sync::Arc;
@@ -20,11 +21,11 @@ use mtnav::sim::{DeviceConfig, SimConfig};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (flags, positional): (Vec<String>, Vec<String>) =
         std::env::args().skip(1).partition(|a| a.starts_with("--"));
-    if let Some(f) = flags.iter().find(|f| *f != "--aim-past-ostium") {
-        return Err(format!("unknown flag `{f}` (the only one is --aim-past-ostium)").into());
+    if let Some(f) = flags.iter().find(|f| *f != "--centreline-aim") {
+        return Err(format!("unknown flag `{f}` (the only one is --centreline-aim)").into());
     }
     let params = mtnav::scripted::ScriptedParams {
-        aim_past_ostium: !flags.is_empty(),
+        aim_past_ostium: flags.is_empty(),
         ..Default::default()
     };
     let mut args = positional.into_iter();

@@ -49,8 +49,9 @@ pub struct ScriptedParams {
     /// the point where its centreline leaves the parent's lumen (its ostium), instead of at
     /// the route point `look_ahead_mm` ahead: in a wide arch (30–40 mm) the centreline
     /// look-ahead lies in the middle of the aorta, below an ostium the wire rides past on
-    /// the outer wall. Only after [`OSTIUM_AIM_AFTER`] back-outs without progress. Off by
-    /// default (the shipped demos, models and runs use the centreline aim).
+    /// the outer wall. Only after [`OSTIUM_AIM_AFTER`] back-outs without progress. On by
+    /// default since 2026-12-20 (generated anatomies, seeds 0–9, every other held-out
+    /// target: 394 / 400 reached with it, 372 without; kcl-mt's demonstrations unchanged).
     pub aim_past_ostium: bool,
 }
 
@@ -66,7 +67,7 @@ impl Default for ScriptedParams {
             junction_wait: 8,
             catheter_off_mm: 10.0,
             pull_back_loops: true,
-            aim_past_ostium: false,
+            aim_past_ostium: true,
         }
     }
 }

@@ -203,13 +203,12 @@ fn scripted_expert_on_twenty_generated_anatomies() {
         "scripted expert: {total}/{} held-out targets reached ({reached:?})",
         all.len()
     );
-    // The goal is >= 95 % of the held-out targets; measured with
-    // examples/generated_expert over 200 episodes on this simulator: 184/200 (92 %; the expert
-    // before 2026-12-18: 181/200), failures being whole sides of single anatomies, so these 20
-    // episodes give 18 or 19. The bound is 90 %, below the goal, which is not met yet (README,
-    // "Generated anatomies"); every arch type must stay navigable.
+    // The goal: >= 95 % of the held-out targets. Measured with examples/generated_expert
+    // (every other held-out target of seeds 0-4 and 5-9, 400 episodes, 2026-12-20): 394/400
+    // (98.5 %); these 20 episodes: 20/20 (18/20 with the expert before 2026-12-20). Failures
+    // are whole sides of single anatomies, so one lost side costs one of these 20.
     assert!(
-        total * 100 >= 90 * all.len(),
+        total * 100 >= 95 * all.len(),
         "scripted expert reached {total}/{}:\n{}",
         all.len(),
         lines.join("\n")
