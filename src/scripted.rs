@@ -107,8 +107,9 @@ enum Phase {
 /// pulled back to `LOOP_MARGIN_MM` ahead of the catheter tip (mm).
 const LOOP_LEAD_MM: f64 = 15.0;
 const LOOP_MARGIN_MM: f64 = 5.0;
-/// A catheter in an off-route branch pushed this much further (mm) since its tip last got
-/// nearer the target is wedged there and backs out.
+/// A catheter pushed this much further (mm) since its tip last got nearer the target is
+/// stuck: in an off-route branch it is wedged there and backs out; on the route its body is
+/// looping in the aorta and it holds.
 const WEDGED_PUSH_MM: f64 = 30.0;
 
 /// With `aim_past_ostium`, the back-outs (without progress) after which the J tip aims past
@@ -282,18 +283,16 @@ impl ScriptedController {
             self.cath_best_mm = cath_path;
             self.cath_best_at_mm = lc;
         }
-        // Off the route: deeper than `catheter_off_mm` beyond its best, or pushed
-        // WEDGED_PUSH_MM further without its tip getting on (wedged in an ostium, its body
-        // buckling).
+        // Pushed WEDGED_PUSH_MM further without its tip getting on.
+        let cath_stuck = lc > self.cath_best_at_mm + WEDGED_PUSH_MM;
+        // Off the route: deeper than `catheter_off_mm` beyond its best, or stuck (wedged in
+        // an ostium, its body buckling): it backs out. Stuck on the route, its body is looping
+        // in the aorta (the wire loses its support, the pushed length is lost): it holds
+        // until its tip moves on again.
         let cath_off = !self.route.contains(&cath_pos.branch)
-            && (cath_path > self.cath_best_mm + p.catheter_off_mm
-                || lc > self.cath_best_at_mm + WEDGED_PUSH_MM);
-        // Pushed WEDGED_PUSH_MM on the route without its tip getting on: the catheter body is
-        // looping in the aorta (the wire's support is gone and the pushed length is lost), so
-        // it holds until its tip moves on again.
-        let cath_stalled = lc > self.cath_best_at_mm + WEDGED_PUSH_MM;
+            && (cath_path > self.cath_best_mm + p.catheter_off_mm || cath_stuck);
         let cath_may_follow =
-            !cath_off && !cath_stalled && !off_route && cath_path > p.catheter_stop_mm;
+            !cath_off && !cath_stuck && !off_route && cath_path > p.catheter_stop_mm;
         let mut wire = Actuation::default();
         let mut cath = Actuation::default();
         match self.phase {

@@ -32,13 +32,18 @@ fn kcl(tracking: Tracking) -> MtEnv {
         tracking,
         ..base.config().clone()
     };
+    with_config(&base, cfg)
+}
+
+/// `base`'s anatomy, devices and simulator with another env config.
+fn with_config(base: &MtEnv, cfg: EnvConfig) -> MtEnv {
     let sim = base.sim();
     MtEnv::new(
         cfg,
         base.anatomy().clone(),
         base.lumen().clone(),
-        sim.device(mtnav::sim::DeviceId::Guidewire).clone(),
-        sim.device(mtnav::sim::DeviceId::Catheter).clone(),
+        sim.device(DeviceId::Guidewire).clone(),
+        sim.device(DeviceId::Catheter).clone(),
         sim.config().clone(),
     )
     .unwrap()
@@ -314,16 +319,7 @@ fn perturbed_starts_turn_the_devices_by_seed_within_the_bound() {
         start_rotation_deg: 90.0,
         ..base.config().clone()
     };
-    let sim = base.sim();
-    let mut env = MtEnv::new(
-        cfg,
-        base.anatomy().clone(),
-        base.lumen().clone(),
-        sim.device(DeviceId::Guidewire).clone(),
-        sim.device(DeviceId::Catheter).clone(),
-        sim.config().clone(),
-    )
-    .unwrap();
+    let mut env = with_config(&base, cfg);
     let (r1, p1) = tip(&mut env, 1);
     let (r2, p2) = tip(&mut env, 2);
     assert_eq!(tip(&mut env, 1), (r1, p1), "same seed, same start");
