@@ -372,6 +372,11 @@ enum SimCommand {
         /// Control steps to run (random workload).
         #[arg(long, default_value_t = 2000)]
         steps: usize,
+        /// Navigation workload: after the timed pass, N untimed passes with Gaussian noise of
+        /// 1e-6 on every normalised action (seeded per pass), counting per target how often
+        /// the expert still reaches it (JSON `perturbed_reached` of `perturbed_episodes`).
+        #[arg(long, default_value_t = 0)]
+        perturbed: usize,
         /// Observed devices (overrides the env config): single | dual.
         #[arg(long)]
         tracking: Option<mtnav::env::Tracking>,
@@ -462,13 +467,14 @@ fn main() -> ExitCode {
             SimCommand::Bench {
                 workload,
                 steps,
+                perturbed,
                 tracking,
                 seed,
                 env,
                 json,
             } => match workload.as_str() {
                 "random" => cli::sim::bench(&env, tracking, steps, seed, json),
-                _ => cli::sim::bench_navigation(&env, tracking, json),
+                _ => cli::sim::bench_navigation(&env, tracking, perturbed, json),
             },
             SimCommand::Run {
                 target,

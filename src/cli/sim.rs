@@ -39,7 +39,7 @@ pub fn bench(
     env.reset_to(&train[0], seed)?;
     let mut nodes = 0usize;
     let before = env.sim().totals();
-    let t0 = Instant::now();
+    let (t0, cpu0) = (Instant::now(), thread_cpu_seconds());
     for _ in 0..steps {
         let action: [f64; 4] = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
         let tr = env.step_checked(&action)?;
@@ -54,6 +54,7 @@ pub fn bench(
         }
     }
     let secs = t0.elapsed().as_secs_f64();
+    let cpu_secs = thread_cpu_seconds() - cpu0;
     let after = env.sim().totals();
     let (substeps, its, conv) = solver_work(&before, &after);
     let sps = steps as f64 / secs;
@@ -65,7 +66,8 @@ pub fn bench(
         outln!(
             "{}",
             serde_json::to_string_pretty(&json!({
-                "workload": "random", "steps_per_second": sps, "steps": steps, "seconds": secs, "threads": 1, "cores": cores, "cpu": cpu_model(),
+                "workload": "random", "steps_per_second": sps, "steps": steps, "seconds": secs,
+                "cpu_seconds": cpu_secs, "steps_per_cpu_second": steps as f64 / cpu_secs, "threads": 1, "cores": cores, "cpu": cpu_model(),
                 "tracking": tracking.to_string(), "nodes_mean": mean_nodes, "substeps_per_step": per_step,
                 "substeps": substeps, "iterations_per_substep": its, "converged_fraction": conv,
                 "episodes": episodes, "sim_errors": errors, "max_normal_force_n": after.max_normal_force,
@@ -75,7 +77,10 @@ pub fn bench(
         outln!(
             "sim bench: {steps} control steps of random actions, both devices, {tracking} tracking, 1 thread ({cores} cores on this machine)"
         )?;
-        outln!("  {sps:.0} control steps/s ({secs:.2} s)")?;
+        outln!(
+            "  {sps:.0} control steps/s ({secs:.2} s; {:.0} per CPU second of this thread)",
+            steps as f64 / cpu_secs
+        )?;
         outln!(
             "  {mean_nodes:.0} nodes on average, {per_step} substeps per step, {its:.1} Gauss-Newton iterations per substep, {:.1} % of substeps converged",
             100.0 * conv
@@ -88,13 +93,21 @@ pub fn bench(
     Ok(())
 }
 
+/// Standard deviation of the noise on the normalised actions of the perturbed passes of the
+/// navigation benchmark: far below any control resolution (the studio's speeds step by 1/4),
+/// at the scale of a solver's rounding and tolerance differences.
+const PERTURBATION: f64 = 1e-6;
+
 /// The navigation workload: the scripted expert (as `mtnav sim run`) to every held-out target
 /// in turn, through the environment; prints control steps per second on one thread, how many
 /// substeps met the force tolerance, solver iterations, targets reached, the largest
-/// end-of-step wall force, node count and sim_errors.
+/// end-of-step wall force, node count and sim_errors. With `perturbed` = N > 0, then N more
+/// passes (untimed) with Gaussian noise of [`PERTURBATION`] on every action, seeded per pass:
+/// whether the expert's outcome is a property of the simulator or of one chaotic trajectory.
 pub fn bench_navigation(
     env_config: &Path,
     tracking: Option<Tracking>,
+    perturbed: usize,
     json_out: bool,
 ) -> anyhow::Result<()> {
     let mut env = load_env(env_config, tracking)?;
@@ -105,7 +118,7 @@ pub fn bench_navigation(
     let (mut tip_max, mut tip_sum, mut wall_max) = (0.0f64, 0.0f64, 0.0f64);
     let mut missed = Vec::new();
     let bar = progress_bar(targets.len() as u64, json_out);
-    let t0 = Instant::now();
+    let (t0, cpu0) = (Instant::now(), thread_cpu_seconds());
     for (k, target) in targets.iter().enumerate() {
         let ep =
             mtnav::scripted::run_episode_observed(&mut env, target, k as u64, 0.0, &mut |e| {
@@ -125,8 +138,28 @@ pub fn bench_navigation(
         bar.inc(1);
     }
     let secs = t0.elapsed().as_secs_f64();
+    let cpu_secs = thread_cpu_seconds() - cpu0;
     bar.finish_and_clear();
     let after = env.sim().totals();
+    // Perturbed passes: per target, in how many of them the expert reached it.
+    let mut reached_perturbed = vec![0usize; targets.len()];
+    let bar = progress_bar((perturbed * targets.len()) as u64, json_out);
+    for pass in 1..=perturbed {
+        for (k, target) in targets.iter().enumerate() {
+            let seed = (pass * targets.len() + k) as u64;
+            let ep = mtnav::scripted::run_episode_noisy(&mut env, target, seed, PERTURBATION)?;
+            reached_perturbed[k] += usize::from(ep.info.success);
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let perturbed_total: usize = reached_perturbed.iter().sum();
+    let fragile: Vec<String> = targets
+        .iter()
+        .zip(&reached_perturbed)
+        .filter(|(_, r)| **r < perturbed)
+        .map(|(t, r)| format!("{t} {r}/{perturbed}"))
+        .collect();
     let (substeps, its, conv) = solver_work(&before, &after);
     let splits = after.splits - before.splits;
     let sps = steps as f64 / secs;
@@ -138,6 +171,10 @@ pub fn bench_navigation(
             "{}",
             serde_json::to_string_pretty(&json!({
                 "workload": "navigation", "steps_per_second": sps, "steps": steps, "seconds": secs,
+                "cpu_seconds": cpu_secs, "steps_per_cpu_second": steps as f64 / cpu_secs,
+                "perturbed_passes": perturbed, "perturbation": PERTURBATION,
+                "perturbed_reached": perturbed_total, "perturbed_episodes": perturbed * targets.len(),
+                "perturbed_missed": fragile,
                 "threads": 1, "cores": cores, "cpu": cpu_model(), "tracking": tracking.to_string(),
                 "targets": targets.len(), "targets_reached": reached, "missed": missed,
                 "substeps": substeps, "converged_fraction": conv, "iterations_per_substep": its,
@@ -158,7 +195,10 @@ pub fn bench_navigation(
             },
             cpu_model()
         )?;
-        outln!("  {sps:.0} control steps/s ({steps} steps in {secs:.2} s)")?;
+        outln!(
+            "  {sps:.0} control steps/s ({steps} steps in {secs:.2} s; {:.0} per CPU second of this thread)",
+            steps as f64 / cpu_secs
+        )?;
         outln!(
             "  targets reached {reached}/{}{}",
             targets.len(),
@@ -179,6 +219,17 @@ pub fn bench_navigation(
             "  tip force mean {:.3} N, max {tip_max:.3} N; whole-wall force max {wall_max:.3} N",
             tip_sum / steps.max(1) as f64
         )?;
+        if perturbed > 0 {
+            outln!(
+                "  perturbed (noise {PERTURBATION:e} on every action, {perturbed} passes): {perturbed_total}/{} reached{}",
+                perturbed * targets.len(),
+                if fragile.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (fewer: {})", fragile.join(", "))
+                }
+            )?;
+        }
     }
     Ok(())
 }
@@ -206,6 +257,20 @@ fn cpu_model() -> String {
                 .map(|m| m.trim().to_string())
         })
         .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// CPU time this thread has used (s; `CLOCK_THREAD_CPUTIME_ID`): beside the wall time, a
+/// rate that other processes on the cores do not take away (0 where the clock is missing).
+fn thread_cpu_seconds() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    if unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) } != 0 {
+        return 0.0;
+    }
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
 /// A progress bar on stderr (hidden for JSON output or without a terminal).
