@@ -7,7 +7,7 @@
 //! `cargo run --release --example expert_robustness -- [snap|cont] [lica|rica] [train|test]
 //! [--env FILE] [--attempt K] [--noise SD --noise-steps N --seeds S] [--lead-min MM
 //! --lead-max MM --look-ahead MM --retract MM --backoff MM --junction-wait STEPS --cath-off MM
-//! --pull-back-loops 0|1 --aim-past-ostium 0|1] [--trace]` (the last nine override the
+//! --pull-back-loops 0|1 --aim-past-ostium 0|1 --hold-engaged-catheter 0|1] [--trace]` (the last ten override the
 //! attempt's parameters; --trace prints the devices every 10 steps)
 //!
 //! Without noise every target of the split is driven once (training targets: every other
@@ -59,6 +59,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     params.catheter_off_mm = flag("--cath-off", params.catheter_off_mm)?;
     params.pull_back_loops = flag("--pull-back-loops", params.pull_back_loops as u8 as f64)? > 0.0;
     params.aim_past_ostium = flag("--aim-past-ostium", params.aim_past_ostium as u8 as f64)? > 0.0;
+    params.hold_engaged_catheter = flag(
+        "--hold-engaged-catheter",
+        params.hold_engaged_catheter as u8 as f64,
+    )? > 0.0;
     let env_path = match args.iter().position(|a| a == "--env") {
         Some(i) => args.get(i + 1).ok_or("--env needs a value")?.clone(),
         None => "configs/env.toml".into(),

@@ -4,9 +4,10 @@
 //! steps, where the failures ended) and the totals per type.
 //!
 //! `cargo run --release --example generated_expert -- [SEEDS] [FIRST_SEED] [EVERY]
-//! [--centreline-aim]` (default 5, 0, 1; EVERY = k drives only every k-th held-out target of
-//! each side, for a quick look; the flag turns `ScriptedParams::aim_past_ostium` off, the
-//! expert before 2026-12-20)
+//! [--centreline-aim] [--hold-engaged-catheter]` (default 5, 0, 1; EVERY = k drives only every
+//! k-th held-out target of each side, for a quick look; the flags turn
+//! `ScriptedParams::aim_past_ostium` off, the expert before 2026-12-20, and
+//! `ScriptedParams::hold_engaged_catheter` on)
 
 use std::path::Path;
 use std::sync::Arc;
@@ -21,11 +22,14 @@ use mtnav::sim::{DeviceConfig, SimConfig};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (flags, positional): (Vec<String>, Vec<String>) =
         std::env::args().skip(1).partition(|a| a.starts_with("--"));
-    if let Some(f) = flags.iter().find(|f| *f != "--centreline-aim") {
-        return Err(format!("unknown flag `{f}` (the only one is --centreline-aim)").into());
+    const FLAGS: [&str; 2] = ["--centreline-aim", "--hold-engaged-catheter"];
+    if let Some(f) = flags.iter().find(|f| !FLAGS.contains(&f.as_str())) {
+        return Err(format!("unknown flag `{f}` (known: {})", FLAGS.join(", ")).into());
     }
+    let has = |f: &str| flags.iter().any(|g| g == f);
     let params = mtnav::scripted::ScriptedParams {
-        aim_past_ostium: flags.is_empty(),
+        aim_past_ostium: !has("--centreline-aim"),
+        hold_engaged_catheter: has("--hold-engaged-catheter"),
         ..Default::default()
     };
     let mut args = positional.into_iter();

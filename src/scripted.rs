@@ -53,6 +53,19 @@ pub struct ScriptedParams {
     /// default since 2026-12-20 (generated anatomies, seeds 0–9, every other held-out
     /// target: 394 / 400 reached with it, 372 without; kcl-mt's demonstrations unchanged).
     pub aim_past_ostium: bool,
+    /// A catheter whose shaped tip has engaged a branch of the route beyond the wire's tip
+    /// (the wire rode past that ostium: the catheter tip in the LCCA, the wire in the arch
+    /// towards the brachiocephalic trunk) holds while the wire backs out, instead of backing
+    /// out with it once the wire leads by less than half `lead_min_mm`; the wire then comes
+    /// out through the catheter into the branch, as a clinician engages an ostium with the
+    /// catheter first (not where the wire ran out through the catheter into a wrong branch
+    /// below it). Measured on kcl-mt (`mtnav sim bench --perturbed 5`, this set to true):
+    /// 98 / 100 perturbed navigations reached with it, 81 / 100 without (LICA 49 vs 27 of
+    /// 50), the unperturbed ones unchanged (3,036 steps); generated anatomies
+    /// (`examples/generated_expert.rs -- 5 0 2` and `-- 5 5 2`) 394 / 400 either way. Off by
+    /// default until the training defaults are next re-run (it changes the noisy expert
+    /// replay of `mtnav train`).
+    pub hold_engaged_catheter: bool,
 }
 
 impl Default for ScriptedParams {
@@ -68,6 +81,7 @@ impl Default for ScriptedParams {
             catheter_off_mm: 10.0,
             pull_back_loops: true,
             aim_past_ostium: true,
+            hold_engaged_catheter: false,
         }
     }
 }
@@ -329,7 +343,17 @@ impl ScriptedController {
             }
         }
         let retracting = matches!(self.phase, Phase::Retract { .. });
-        if cath_off || (retracting && lead < 0.5 * p.lead_min_mm) {
+        // The catheter's tip has engaged a branch of the route beyond the wire's tip (its
+        // shaped tip in the ostium the wire rode past): the wire backs into it and comes out
+        // there, so it holds.
+        // Not where the wire ran out through the catheter into a wrong branch below it
+        // (the catheter in the CCA, the wire in the ECA): its tip would aim the wire there
+        // again.
+        let cath_engaged = p.hold_engaged_catheter
+            && self.route.contains(&cath_pos.branch)
+            && !within(anatomy, tip_pos.branch, cath_pos.branch)
+            && cath_path + p.backoff_mm < path;
+        if cath_off || (retracting && lead < 0.5 * p.lead_min_mm && !cath_engaged) {
             // Off the route, or the retracting wire would slip back into the catheter (whose
             // shaped tip would then aim it): the catheter backs out too.
             cath.translation_mm_s = -vmax;
@@ -380,6 +404,19 @@ impl ScriptedController {
         Some(
             (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI,
         )
+    }
+}
+
+/// Whether `branch` is `ancestor` or lies below it in the insertion-rooted tree.
+fn within(anatomy: &Anatomy, mut branch: usize, ancestor: usize) -> bool {
+    loop {
+        if branch == ancestor {
+            return true;
+        }
+        match anatomy.parent[branch] {
+            Some(p) => branch = p,
+            None => return false,
+        }
     }
 }
 
