@@ -1,0 +1,35 @@
+//! The scripted expert under rounding-size perturbations (1e-6 noise on every normalised
+//! action, as `mtnav sim bench --perturbed` applies): with `hold_engaged_catheter` its LICA
+//! approach on kcl-mt no longer depends on one chaotic trajectory.
+
+use std::path::Path;
+
+use mtnav::anatomy::Split;
+use mtnav::env::{MtEnv, list_targets};
+use mtnav::scripted::{ScriptedParams, run_episode_with};
+
+#[test]
+fn a_held_engaged_catheter_reaches_lica_targets_under_rounding_size_noise() {
+    let mut env = MtEnv::load(Path::new("configs/env.toml")).unwrap();
+    let targets: Vec<_> = list_targets(env.anatomy(), Split::Test)
+        .into_iter()
+        .filter(|t| t.to_string().starts_with("lica"))
+        .collect();
+    let params = ScriptedParams {
+        hold_engaged_catheter: true,
+        ..Default::default()
+    };
+    let mut reached = 0;
+    for (k, t) in targets.iter().enumerate() {
+        // The seeds of `sim bench --perturbed`'s first pass (pass · 20 + target index).
+        let ep = run_episode_with(&mut env, t, 20 + k as u64, 1e-6, params, &mut |_| {}).unwrap();
+        assert!(ep.info.sim_error.is_none(), "{t}: {:?}", ep.info.sim_error);
+        reached += usize::from(ep.info.success);
+    }
+    println!(
+        "held engaged catheter: {reached}/{} LICA targets reached",
+        targets.len()
+    );
+    // Measured 10/10 here (without the hold 8/10), 49/50 over five such passes (27/50).
+    assert!(reached >= 9, "{reached}/{} reached", targets.len());
+}
