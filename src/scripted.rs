@@ -64,7 +64,8 @@ pub struct ScriptedParams {
     /// 50), the unperturbed ones unchanged (3,036 steps); generated anatomies
     /// (`examples/generated_expert.rs -- 5 0 2` and `-- 5 5 2`) 394 / 400 either way. Off by
     /// default until the training defaults are next re-run (it changes the noisy expert
-    /// replay of `mtnav train`).
+    /// replay of `mtnav train`). With `torsion = true` it loses LICA targets (0 / 10 against
+    /// 10 / 10 unperturbed): the twisting tip coming out of the catheter slides on past it.
     pub hold_engaged_catheter: bool,
 }
 
