@@ -473,6 +473,9 @@ fn main() -> ExitCode {
                 env,
                 json,
             } => match workload.as_str() {
+                "random" if perturbed > 0 => Err(anyhow::anyhow!(
+                    "--perturbed applies to the navigation workload only (the random workload has no expert to perturb)"
+                )),
                 "random" => cli::sim::bench(&env, tracking, steps, seed, json),
                 _ => cli::sim::bench_navigation(&env, tracking, perturbed, json),
             },

@@ -346,13 +346,12 @@ impl ScriptedController {
         let retracting = matches!(self.phase, Phase::Retract { .. });
         // The catheter's tip has engaged a branch of the route beyond the wire's tip (its
         // shaped tip in the ostium the wire rode past): the wire backs into it and comes out
-        // there, so it holds.
-        // Not where the wire ran out through the catheter into a wrong branch below it
-        // (the catheter in the CCA, the wire in the ECA): its tip would aim the wire there
-        // again.
+        // there, so it holds — but not where the wire ran out through the catheter into a
+        // wrong branch below it (the catheter in the CCA, the wire in the ECA), where its tip
+        // would aim the wire there again.
         let cath_engaged = p.hold_engaged_catheter
             && self.route.contains(&cath_pos.branch)
-            && !within(anatomy, tip_pos.branch, cath_pos.branch)
+            && !anatomy.is_within(tip_pos.branch, cath_pos.branch)
             && cath_path + p.backoff_mm < path;
         if cath_off || (retracting && lead < 0.5 * p.lead_min_mm && !cath_engaged) {
             // Off the route, or the retracting wire would slip back into the catheter (whose
@@ -405,19 +404,6 @@ impl ScriptedController {
         Some(
             (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI,
         )
-    }
-}
-
-/// Whether `branch` is `ancestor` or lies below it in the insertion-rooted tree.
-fn within(anatomy: &Anatomy, mut branch: usize, ancestor: usize) -> bool {
-    loop {
-        if branch == ancestor {
-            return true;
-        }
-        match anatomy.parent[branch] {
-            Some(p) => branch = p,
-            None => return false,
-        }
     }
 }
 

@@ -173,6 +173,12 @@ fn kcl_is_one_connected_tree() {
         Some("aorta_arch")
     );
     assert_eq!(name(a.parent[a.branch_index("RCCA").unwrap()]), Some("bct"));
+    let b = |n: &str| a.branch_index(n).unwrap();
+    assert!(a.is_within(b("RCCA"), b("bct")));
+    assert!(a.is_within(b("bct"), b("bct")));
+    assert!(a.is_within(b("LCCA"), root));
+    assert!(!a.is_within(b("LCCA"), b("bct")));
+    assert!(!a.is_within(b("bct"), b("RCCA")));
 }
 
 /// The length from `from` (arc s on its branch) to the end of a branch, etc., summed by hand.

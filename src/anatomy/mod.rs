@@ -409,6 +409,19 @@ impl Anatomy {
             .collect()
     }
 
+    /// Whether `branch` is `ancestor` or lies below it in the insertion-rooted tree.
+    pub fn is_within(&self, mut branch: usize, ancestor: usize) -> bool {
+        loop {
+            if branch == ancestor {
+                return true;
+            }
+            match self.parent[branch] {
+                Some(p) => branch = p,
+                None => return false,
+            }
+        }
+    }
+
     /// 3D point of a centreline position (mm).
     pub fn position(&self, pos: &BranchPos) -> Vec3 {
         position_of(&self.branches, pos)

@@ -55,6 +55,7 @@ pub fn bench(
     }
     let secs = t0.elapsed().as_secs_f64();
     let cpu_secs = thread_cpu_seconds() - cpu0;
+    let per_cpu_second = steps as f64 / cpu_secs;
     let after = env.sim().totals();
     let (substeps, its, conv) = solver_work(&before, &after);
     let sps = steps as f64 / secs;
@@ -67,7 +68,7 @@ pub fn bench(
             "{}",
             serde_json::to_string_pretty(&json!({
                 "workload": "random", "steps_per_second": sps, "steps": steps, "seconds": secs,
-                "cpu_seconds": cpu_secs, "steps_per_cpu_second": steps as f64 / cpu_secs, "threads": 1, "cores": cores, "cpu": cpu_model(),
+                "cpu_seconds": cpu_secs, "steps_per_cpu_second": per_cpu_second, "threads": 1, "cores": cores, "cpu": cpu_model(),
                 "tracking": tracking.to_string(), "nodes_mean": mean_nodes, "substeps_per_step": per_step,
                 "substeps": substeps, "iterations_per_substep": its, "converged_fraction": conv,
                 "episodes": episodes, "sim_errors": errors, "max_normal_force_n": after.max_normal_force,
@@ -78,8 +79,7 @@ pub fn bench(
             "sim bench: {steps} control steps of random actions, both devices, {tracking} tracking, 1 thread ({cores} cores on this machine)"
         )?;
         outln!(
-            "  {sps:.0} control steps/s ({secs:.2} s; {:.0} per CPU second of this thread)",
-            steps as f64 / cpu_secs
+            "  {sps:.0} control steps/s ({secs:.2} s; {per_cpu_second:.0} per CPU second of this thread)"
         )?;
         outln!(
             "  {mean_nodes:.0} nodes on average, {per_step} substeps per step, {its:.1} Gauss-Newton iterations per substep, {:.1} % of substeps converged",
@@ -139,6 +139,7 @@ pub fn bench_navigation(
     }
     let secs = t0.elapsed().as_secs_f64();
     let cpu_secs = thread_cpu_seconds() - cpu0;
+    let per_cpu_second = steps as f64 / cpu_secs;
     bar.finish_and_clear();
     let after = env.sim().totals();
     // Perturbed passes: per target, in how many of them the expert reached it.
@@ -171,7 +172,7 @@ pub fn bench_navigation(
             "{}",
             serde_json::to_string_pretty(&json!({
                 "workload": "navigation", "steps_per_second": sps, "steps": steps, "seconds": secs,
-                "cpu_seconds": cpu_secs, "steps_per_cpu_second": steps as f64 / cpu_secs,
+                "cpu_seconds": cpu_secs, "steps_per_cpu_second": per_cpu_second,
                 "perturbed_passes": perturbed, "perturbation": PERTURBATION,
                 "perturbed_reached": perturbed_total, "perturbed_episodes": perturbed * targets.len(),
                 "perturbed_missed": fragile,
@@ -196,8 +197,7 @@ pub fn bench_navigation(
             cpu_model()
         )?;
         outln!(
-            "  {sps:.0} control steps/s ({steps} steps in {secs:.2} s; {:.0} per CPU second of this thread)",
-            steps as f64 / cpu_secs
+            "  {sps:.0} control steps/s ({steps} steps in {secs:.2} s; {per_cpu_second:.0} per CPU second of this thread)"
         )?;
         outln!(
             "  targets reached {reached}/{}{}",
