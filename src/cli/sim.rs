@@ -154,6 +154,9 @@ pub fn bench_navigation(
         }
     }
     bar.finish_and_clear();
+    // Solver work over the perturbed passes: 20 × N navigations, so less dependent on one
+    // chaotic trajectory than the timed pass's.
+    let (_, perturbed_its, perturbed_conv) = solver_work(&after, &env.sim().totals());
     let perturbed_total: usize = reached_perturbed.iter().sum();
     let fragile: Vec<String> = targets
         .iter()
@@ -176,6 +179,8 @@ pub fn bench_navigation(
                 "perturbed_passes": perturbed, "perturbation": PERTURBATION,
                 "perturbed_reached": perturbed_total, "perturbed_episodes": perturbed * targets.len(),
                 "perturbed_missed": fragile,
+                "perturbed_iterations_per_substep": (perturbed > 0).then_some(perturbed_its),
+                "perturbed_converged_fraction": (perturbed > 0).then_some(perturbed_conv),
                 "threads": 1, "cores": cores, "cpu": cpu_model(), "tracking": tracking.to_string(),
                 "targets": targets.len(), "targets_reached": reached, "missed": missed,
                 "substeps": substeps, "converged_fraction": conv, "iterations_per_substep": its,
@@ -221,8 +226,9 @@ pub fn bench_navigation(
         )?;
         if perturbed > 0 {
             outln!(
-                "  perturbed (noise {PERTURBATION:e} on every action, {perturbed} passes): {perturbed_total}/{} reached{}",
+                "  perturbed (noise {PERTURBATION:e} on every action, {perturbed} passes): {perturbed_total}/{} reached, {perturbed_its:.2} iterations per substep, {:.2} % converged{}",
                 perturbed * targets.len(),
+                100.0 * perturbed_conv,
                 if fragile.is_empty() {
                     String::new()
                 } else {

@@ -78,6 +78,9 @@ pub struct SimConfig {
     /// [`rod::Contact::energy`].
     #[serde(default)]
     pub contact_smoothing_mm: f64,
+    /// Depth inside the wall (mm) of the middle of that onset, see [`rod::Contact::offset`].
+    #[serde(default)]
+    pub contact_offset_mm: f64,
     /// Blend width of the wall between neighbouring centreline cones (mm; 0 = nearest cone),
     /// see [`crate::lumen::Lumen::query_blended`].
     #[serde(default)]
@@ -91,10 +94,18 @@ pub struct SimConfig {
     /// How far the guidewire tip starts ahead of the catheter tip (mm).
     #[serde(default = "default_wire_lead")]
     pub initial_wire_lead_mm: f64,
-    /// Node spacing within 25 mm of either device tip (mm); along the body it grows to 4×
-    /// this over the next 75 mm. Halving it halves every spacing (a discretisation study).
+    /// Node spacing within 25 mm of either device tip (mm); along the body it grows to
+    /// `body_spacing_ratio` × this over the next 75 mm. Halving it halves every spacing (a
+    /// discretisation study).
     #[serde(default = "default_node_spacing")]
     pub node_spacing_mm: f64,
+    /// Node spacing along the devices' bodies, more than 100 mm from either tip, in multiples
+    /// of `node_spacing_mm` (≥ 1).
+    #[serde(default = "default_body_spacing_ratio")]
+    pub body_spacing_ratio: f64,
+    /// The solver's contact predictor, see [`rod::SolverParams::predict_contact`].
+    #[serde(default = "default_true")]
+    pub predict_contact: bool,
     /// The tip force is the wall force summed over this distal length of each device (mm),
     /// see [`ContactForces`].
     #[serde(default = "default_tip_force_length")]
@@ -108,6 +119,11 @@ pub struct SimConfig {
     /// back, a loop), with their outer radii and the wall's penalty law.
     #[serde(default = "default_true")]
     pub self_contact: bool,
+    /// Width of the smoothed onset of the self-contact penalty (mm; 0 = plain penalty). Apart
+    /// from the wall's: a folding wire in a snug tube needs the strands close (0.3 mm jammed
+    /// the closed-tube push of `tests/sim_self_contact.rs` at 17 N).
+    #[serde(default = "default_self_contact_smoothing")]
+    pub self_contact_smoothing_mm: f64,
     /// Torsional compliance with friction torque ([`torsion`]); false (the default) = torque
     /// reaches the tip at once (the rigid model the shipped demos, models and runs use).
     #[serde(default)]
@@ -128,6 +144,14 @@ fn default_true() -> bool {
 
 fn default_node_spacing() -> f64 {
     1.0
+}
+
+fn default_self_contact_smoothing() -> f64 {
+    0.05
+}
+
+fn default_body_spacing_ratio() -> f64 {
+    4.0
 }
 
 fn default_tip_force_length() -> f64 {
@@ -170,14 +194,18 @@ impl Default for SimConfig {
             max_step_mm: default_max_step(),
             rotate_edges: true,
             contact_smoothing_mm: 0.05,
+            contact_offset_mm: 0.0,
             wall_blend_mm: 0.25,
             max_substep_splits: default_splits(),
             initial_insertion_mm: 10.0,
             initial_wire_lead_mm: default_wire_lead(),
             node_spacing_mm: default_node_spacing(),
+            body_spacing_ratio: default_body_spacing_ratio(),
+            predict_contact: true,
             tip_force_length_mm: default_tip_force_length(),
             tip_force_limit_n: default_tip_force_limit(),
             self_contact: true,
+            self_contact_smoothing_mm: default_self_contact_smoothing(),
             torsion: false,
             twist_spacing_mm: default_twist_spacing(),
         }
@@ -203,9 +231,16 @@ impl SimConfig {
             ("step_tolerance_mm", cfg.step_tolerance_mm, false),
             ("max_step_mm", cfg.max_step_mm, true),
             ("contact_smoothing_mm", cfg.contact_smoothing_mm, false),
+            ("contact_offset_mm", cfg.contact_offset_mm, false),
             ("wall_blend_mm", cfg.wall_blend_mm, false),
+            (
+                "self_contact_smoothing_mm",
+                cfg.self_contact_smoothing_mm,
+                false,
+            ),
             ("initial_insertion_mm", cfg.initial_insertion_mm, false),
             ("node_spacing_mm", cfg.node_spacing_mm, true),
+            ("body_spacing_ratio", cfg.body_spacing_ratio, true),
             ("tip_force_length_mm", cfg.tip_force_length_mm, true),
             ("tip_force_limit_n", cfg.tip_force_limit_n, true),
             ("twist_spacing_mm", cfg.twist_spacing_mm, true),
@@ -367,6 +402,7 @@ impl Simulator {
             max_step: cfg.max_step_mm,
             step_tolerance: cfg.step_tolerance_mm,
             rotate_edges: cfg.rotate_edges,
+            predict_contact: cfg.predict_contact,
         };
         // The devices enter through a sheath on the centreline, aligned with the vessel: the
         // centreline point nearest the configured insertion point, along the centreline
@@ -440,6 +476,8 @@ impl Simulator {
             smoothing: self.cfg.contact_smoothing_mm,
             blend: self.cfg.wall_blend_mm,
             self_contact: self.cfg.self_contact,
+            self_smoothing: self.cfg.self_contact_smoothing_mm,
+            offset: self.cfg.contact_offset_mm,
         };
         let previous = self.twist.clone();
         let _ = self.relax(&contact, &slip_ref, &params, &previous);
@@ -657,6 +695,8 @@ impl Simulator {
             smoothing: self.cfg.contact_smoothing_mm,
             blend: self.cfg.wall_blend_mm,
             self_contact: self.cfg.self_contact,
+            self_smoothing: self.cfg.self_contact_smoothing_mm,
+            offset: self.cfg.contact_offset_mm,
         };
         let params = self.params;
         let report = self
@@ -748,12 +788,13 @@ impl Simulator {
     fn sample(&self) -> Vec<f64> {
         let tip = self.inserted[0].max(self.inserted[1]);
         let h0 = self.cfg.node_spacing_mm;
+        let ratio = self.cfg.body_spacing_ratio.max(1.0);
         let spacing = |s: f64| {
             let f = |d: f64| {
                 h0 * if d < 25.0 {
                     1.0
                 } else {
-                    (1.0 + 3.0 * (d - 25.0) / 75.0).min(4.0)
+                    (1.0 + (ratio - 1.0) * (d - 25.0) / 75.0).min(ratio)
                 }
             };
             f((self.inserted[0] - s).abs()).min(f((self.inserted[1] - s).abs()))

@@ -81,9 +81,16 @@ pub struct Contact<'a> {
     pub smoothing: f64,
     /// Blend width k (mm) of the wall between neighbouring cones ([`Lumen::query_blended`]).
     pub blend: f64,
-    /// Self-contact between segments of the rod that are apart along it (same penalty and
-    /// onset as the wall, see [`SelfPair`]).
+    /// Self-contact between segments of the rod that are apart along it (the wall's penalty
+    /// with its own onset width, see [`SelfPair`]).
     pub self_contact: bool,
+    /// Width (mm) of the smoothed onset of the self-contact penalty.
+    pub self_smoothing: f64,
+    /// Depth (mm) inside the wall of the middle of the smoothed onset: the force ramps in
+    /// over penetrations offset ± δ. With a wide onset (δ = 0.3 mm) and no offset a node
+    /// pressed with 0.1 N rests 0.21 mm off the wall — a lumen narrower by that, in which a
+    /// wire folding back in a 3 mm tube jammed at 7.5 N; offset 0.2 puts it on the wall.
+    pub offset: f64,
 }
 
 /// Two rod segments, (a, a+1) and (b, b+1) with a < b, far apart along the rod, that may
@@ -177,19 +184,36 @@ fn segment_segment(p1: &Vec3, q1: &Vec3, p2: &Vec3, q2: &Vec3) -> (f64, f64, Vec
     (s, t, (p1 + d1 * s) - (p2 + d2 * t))
 }
 
-impl Contact<'_> {
+impl<'a> Contact<'a> {
     /// The wall as the solver sees it at node position `x` with outer radius `r` (mm).
     #[inline]
     pub fn wall(&self, x: &Vec3, r: f64) -> BlendedContact {
         self.lumen.query_blended(x, r, self.blend)
     }
 
+    /// The penalty law of self-contact: the wall's with the onset width `self_smoothing`.
+    pub fn self_law(&self) -> Contact<'a> {
+        Contact {
+            smoothing: self.self_smoothing,
+            offset: 0.0,
+            ..*self
+        }
+    }
+
+    /// Penetration (mm) at which the penalty's force begins.
+    #[inline]
+    pub fn onset(&self) -> f64 {
+        self.offset - self.smoothing
+    }
+
     /// Penalty energy (N·mm) at penetration `p` (mm). With δ > 0 the normal force
-    /// k_c (p + δ)² / 4δ ramps in over |p| < δ and is k_c p beyond, so force and stiffness
-    /// are continuous (the plain penalty's stiffness jumps from 0 to k_c at contact).
+    /// k_c (q + δ)² / 4δ, q = p − offset, ramps in over |q| < δ and is k_c q beyond, so force
+    /// and stiffness are continuous (the plain penalty's stiffness jumps from 0 to k_c at
+    /// contact).
     #[inline]
     pub fn energy(&self, p: f64) -> f64 {
         let (k, d) = (self.stiffness, self.smoothing);
+        let p = p - self.offset;
         if p <= -d {
             0.0
         } else if p < d {
@@ -203,6 +227,7 @@ impl Contact<'_> {
     #[inline]
     pub fn force(&self, p: f64) -> f64 {
         let (k, d) = (self.stiffness, self.smoothing);
+        let p = p - self.offset;
         if p <= -d {
             0.0
         } else if p < d {
@@ -216,6 +241,7 @@ impl Contact<'_> {
     #[inline]
     pub fn stiffness_at(&self, p: f64) -> f64 {
         let (k, d) = (self.stiffness, self.smoothing);
+        let p = p - self.offset;
         if p <= -d {
             0.0
         } else if p < d {
@@ -249,6 +275,15 @@ pub struct SolverParams {
     /// tolerance for most of the iterations of a navigation solve. Same equilibria, shorter
     /// path to them. Not used with a [`RestShape`] (torsion): there the trial adds the step.
     pub rotate_edges: bool,
+    /// Contact predictor: a node clear of the wall's force onset (no contact term in the
+    /// Newton matrix) that the undamped step would carry past the onset is treated as in
+    /// contact for that step, its penalty linearised from the onset — stiffness k_c along the
+    /// wall normal, no force at the onset — and the step is solved again. Without it such a
+    /// node is carried deep into the wall, the trial's energy rises and the step is damped
+    /// and refactored: along the navigation workload 96 % of rejected trials were this (a
+    /// node ≤ 0.1 mm outside the onset entering it). Trials are still accepted only on the
+    /// true energy and convergence is still the true net force, so equilibria are unchanged.
+    pub predict_contact: bool,
 }
 
 impl Default for SolverParams {
@@ -260,6 +295,7 @@ impl Default for SolverParams {
             max_step: 0.5,
             step_tolerance: 0.0,
             rotate_edges: false,
+            predict_contact: false,
         }
     }
 }
@@ -302,6 +338,8 @@ pub struct Workspace {
     factor: BandMatrix,
     diag: Vec<f64>,
     shift: Vec<f64>,
+    /// Gradient of the contact predictor's linearised penalties ([`SolverParams::predict_contact`]).
+    predicted_g: Vec<f64>,
     /// Queries of the last accepted trial (valid for the current iterate when `tq_valid`).
     tq: TrialQueries,
     /// Self-contact candidates and the node positions they were listed at.
@@ -341,6 +379,7 @@ impl Default for Workspace {
             factor: BandMatrix::new(0, 8),
             diag: Vec::new(),
             shift: Vec::new(),
+            predicted_g: Vec::new(),
             tq: TrialQueries::default(),
             pairs: Vec::new(),
             pairs_at: Vec::new(),
@@ -540,14 +579,14 @@ impl Rod {
                 // Distances are 1-Lipschitz: a node that moved less than its clearance at the
                 // last query cannot penetrate, so it needs no new query.
                 let moved = (x[j] - ws.contact_at[j]).norm();
-                if ws.contact_pen[j] + moved > -c.smoothing {
+                if ws.contact_pen[j] + moved > c.onset() {
                     let b = c.wall(&x[j], self.radius[j]);
                     e += c.energy(b.contact.penetration);
                     tq[j] = Some(b);
                 }
             }
         }
-        if let Some(c) = contact {
+        if let Some(c) = contact.map(|c| c.self_law()) {
             for p in &ws.pairs {
                 let (pen, _, _, _) = self.self_overlap(x, p);
                 e += c.energy(pen);
@@ -745,7 +784,7 @@ impl Rod {
         }
         ws.pairs.clear();
         if let Some(c) = contact.filter(|c| c.self_contact) {
-            self.list_pairs(ws, c.smoothing);
+            self.list_pairs(ws, c.self_smoothing);
         }
         let dof = 3 * nf;
         let mut lambda = 1e-4;
@@ -771,7 +810,7 @@ impl Rod {
                     .map(|(a, b)| (a - b).norm_squared())
                     .fold(0.0, f64::max);
                 if moved > (0.5 * SELF_MARGIN_MM).powi(2) {
-                    self.list_pairs(ws, c.smoothing);
+                    self.list_pairs(ws, c.self_smoothing);
                     // The energy of the current iterate changes with the list.
                     base_prev = None;
                 }
@@ -782,7 +821,7 @@ impl Rod {
                     // A node that moved less than its clearance at its last query is still
                     // clear of the wall (distances are 1-Lipschitz): keep the cached bound.
                     if it > 0
-                        && ws.contact_pen[j] + (self.x[j] - ws.contact_at[j]).norm() < -c.smoothing
+                        && ws.contact_pen[j] + (self.x[j] - ws.contact_at[j]).norm() < c.onset()
                     {
                         ws.normal_force[j] = 0.0;
                         ws.friction_w[j] = 0.0;
@@ -868,6 +907,7 @@ impl Rod {
             ws.diag.clear();
             ws.diag.extend((0..dof).map(|i| ws.h.diagonal(i)));
             let mut accepted = false;
+            let mut predicted = false;
             for _attempt in 0..12 {
                 ws.shift.clear();
                 ws.shift
@@ -879,6 +919,21 @@ impl Rod {
                 ws.step.clear();
                 ws.step.extend(ws.g.iter().map(|v| -v));
                 newton_step(ws);
+                if let Some(c) = contact.filter(|_| params.predict_contact && !predicted) {
+                    predicted = true;
+                    if self.predict_contact(c, nf, ws) {
+                        // The predicted contacts are in `ws.h` for the rest of this
+                        // iteration's attempts.
+                        if !ws.factor.cholesky_shifted_from(&ws.h, &ws.shift) {
+                            lambda *= 10.0;
+                            continue;
+                        }
+                        ws.step.clear();
+                        ws.step
+                            .extend(ws.g.iter().zip(&ws.predicted_g).map(|(g, e)| -g - e));
+                        newton_step(ws);
+                    }
+                }
                 // Limit the largest node displacement.
                 let biggest = (0..nf)
                     .map(|k| {
@@ -971,6 +1026,36 @@ impl Rod {
             residual_force: residual,
             converged: false,
         })
+    }
+
+    /// The contact predictor of [`SolverParams::predict_contact`]: adds k_c·n nᵀ to `ws.h`
+    /// and k_c·(p + δ)·n to `ws.predicted_g` for each free node queried at the current
+    /// iterate (penetration p below the onset −δ, wall normal n) whose step `ws.step` reaches
+    /// past the onset (p + n·step > 0); false if there is none.
+    fn predict_contact(&self, c: &Contact, nf: usize, ws: &mut Workspace) -> bool {
+        ws.predicted_g.clear();
+        ws.predicted_g.resize(3 * nf, 0.0);
+        let mut any = false;
+        for k in 0..nf {
+            let j = self.fixed + k;
+            // Nodes not queried at this iterate are farther from the wall than they moved.
+            if self.x[j] != ws.contact_at[j] {
+                continue;
+            }
+            let Some(b) = &ws.contact_wall[j] else {
+                continue;
+            };
+            let (p, n) = (b.contact.penetration, b.contact.normal);
+            let step = Vec3::new(ws.step[3 * k], ws.step[3 * k + 1], ws.step[3 * k + 2]);
+            if p >= c.onset() || p + n.dot(&step) <= c.offset {
+                continue;
+            }
+            ws.h.add_block3(3 * k, 3 * k, &(n * n.transpose() * c.stiffness));
+            let g = n * (c.stiffness * (p - c.onset()));
+            ws.predicted_g[3 * k..3 * k + 3].copy_from_slice(g.as_slice());
+            any = true;
+        }
+        any
     }
 
     /// `ws.trial` = current positions + `factor` × `ws.step` on the free nodes; with `rotate`
@@ -1107,7 +1192,7 @@ impl Rod {
         if let Some(c) = contact {
             for j in f..n {
                 let pen = ws.contact_pen[j];
-                if let (true, Some(b)) = (pen > -c.smoothing, &ws.contact_wall[j]) {
+                if let (true, Some(b)) = (pen > c.onset(), &ws.contact_wall[j]) {
                     let normal = b.contact.normal;
                     // Normal stiffness, plus the wall's curvature under a pressed node
                     // (F ∇²d, positive semi-definite): without it the Gauss–Newton matrix
@@ -1147,7 +1232,7 @@ impl Rod {
                 }
             }
         }
-        if let Some(c) = contact {
+        if let Some(c) = contact.map(|c| c.self_law()) {
             for p in &ws.pairs {
                 let (pen, s, t, nrm) = self.self_overlap(x, p);
                 if pen <= -c.smoothing {
@@ -1263,6 +1348,8 @@ mod tests {
                 smoothing: d,
                 blend: 0.0,
                 self_contact: false,
+                self_smoothing: d,
+                offset: 0.0,
             };
             let h = 1e-6;
             for p in [-0.2, -0.04, -0.01, 0.0, 0.02, 0.049, 0.3] {
