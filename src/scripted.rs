@@ -62,8 +62,9 @@ pub struct ScriptedParams {
     /// below it). Measured on kcl-mt (`mtnav sim bench --perturbed 5`, this set to true):
     /// 98 / 100 perturbed navigations reached with it, 81 / 100 without (LICA 49 vs 27 of
     /// 50), the unperturbed ones unchanged (3,036 steps); generated anatomies
-    /// (`examples/generated_expert.rs -- 5 0 2` and `-- 5 5 2`) 394 / 400 either way. On by
-    /// default since 2026-12-20; not used with `torsion = true`, where it lost LICA targets
+    /// (`examples/generated_expert.rs -- 5 0 2` and `-- 5 5 2`) 394 / 400 either way. Off by
+    /// default until the training defaults are next re-run (it changes the noisy expert
+    /// replay of `mtnav train`). Not used with `torsion = true`, where it lost LICA targets
     /// (0 / 10 against 10 / 10 unperturbed): the twisting tip coming out of the catheter
     /// slides on past it.
     pub hold_engaged_catheter: bool,
@@ -82,7 +83,7 @@ impl Default for ScriptedParams {
             catheter_off_mm: 10.0,
             pull_back_loops: true,
             aim_past_ostium: true,
-            hold_engaged_catheter: true,
+            hold_engaged_catheter: false,
         }
     }
 }

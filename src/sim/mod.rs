@@ -104,7 +104,7 @@ pub struct SimConfig {
     #[serde(default = "default_body_spacing_ratio")]
     pub body_spacing_ratio: f64,
     /// The solver's contact predictor, see [`rod::SolverParams::predict_contact`].
-    #[serde(default = "default_true")]
+    #[serde(default)]
     pub predict_contact: bool,
     /// The tip force is the wall force summed over this distal length of each device (mm),
     /// see [`ContactForces`].
@@ -201,7 +201,7 @@ impl Default for SimConfig {
             initial_wire_lead_mm: default_wire_lead(),
             node_spacing_mm: default_node_spacing(),
             body_spacing_ratio: default_body_spacing_ratio(),
-            predict_contact: true,
+            predict_contact: false,
             tip_force_length_mm: default_tip_force_length(),
             tip_force_limit_n: default_tip_force_limit(),
             self_contact: true,

@@ -1334,6 +1334,81 @@ mod tests {
         assert!(it_turned < it_added, "{it_turned} vs {it_added}");
     }
 
+    /// The contact predictor changes the path, not the equilibrium: a cantilever along a
+    /// 3 mm tube, 0.5 mm off its axis (where the wall normal is defined), its tip pushed sideways (1e-3 N, ~50 mm of free deflection) into the
+    /// wall, solved from straight with and without it (the first Newton step carries the tip
+    /// far into the wall), ends within 1e-4 mm node by node; with the offset law the pressed
+    /// tip sits `offset` deeper.
+    #[test]
+    fn contact_predictor_reaches_the_same_equilibrium() {
+        let lumen = tube_lumen();
+        let solve = |predict: bool, offset: f64| {
+            let (segments, h) = (30, 2.0);
+            let n = segments + 2;
+            let mut rod = Rod {
+                x: (0..n)
+                    .map(|i| Vec3::new(0.5, 0.0, (i as f64 - 1.0) * h))
+                    .collect(),
+                rest_len: vec![h; n - 1],
+                bend_stiffness: vec![1.32; n],
+                rest_kappa: vec![Vec3::zeros(); n],
+                radius: vec![0.445; n],
+                fixed: 2,
+            };
+            let c = Contact {
+                lumen: &lumen,
+                stiffness: 50.0,
+                friction: 0.0,
+                slip_epsilon: 0.01,
+                smoothing: 0.05,
+                blend: 0.0,
+                self_contact: false,
+                self_smoothing: 0.05,
+                offset,
+            };
+            let params = SolverParams {
+                max_iterations: 2_000,
+                force_tolerance: 1e-9,
+                max_step: 4.0,
+                rotate_edges: true,
+                predict_contact: predict,
+                ..SolverParams::default()
+            };
+            let loads = Loads {
+                forces: vec![(n - 1, Vec3::new(1e-3, 0.0, 0.0))],
+                end_moment: None,
+            };
+            let slip = rod.x.clone();
+            let mut ws = Workspace::default();
+            let r = rod
+                .solve(&loads, Some(&c), &slip, &params, &mut ws)
+                .unwrap();
+            assert!(r.converged, "predict {predict}: {r:?}");
+            let force: f64 = ws.normal_force.iter().sum();
+            (rod.x, r.iterations, force)
+        };
+        let (off, it_off, f_off) = solve(false, 0.0);
+        let (on, it_on, f_on) = solve(true, 0.0);
+        let worst = off
+            .iter()
+            .zip(&on)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        // Measured: 19 iterations either way, 1e-6 mm apart.
+        eprintln!(
+            "iterations without the predictor {it_off}, with it {it_on}; {worst:.1e} mm apart"
+        );
+        assert!(worst < 1e-4, "equilibria differ by {worst} mm");
+        assert!(off.last().unwrap().x > 2.0, "the tip must reach the wall");
+        assert!((f_off - f_on).abs() < 1e-6);
+        // The offset law: nearly the same wall load (measured 0.4 % less: the rod's shape
+        // changes with the contact 0.2 mm farther out), the contact 0.2 mm deeper.
+        let (deep, _, f_deep) = solve(true, 0.2);
+        assert!((f_deep - f_off).abs() < 2e-2 * f_off, "{f_deep} vs {f_off}");
+        let dx = deep.last().unwrap().x - off.last().unwrap().x;
+        assert!((dx - 0.2).abs() < 0.02, "tip {dx} mm deeper");
+    }
+
     /// The smoothed penalty: force = dE/dp and stiffness = dF/dp (central differences), both
     /// continuous at ±δ, and the plain penalty ½ k max(0, p)² for δ = 0.
     #[test]
