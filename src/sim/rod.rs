@@ -922,8 +922,9 @@ impl Rod {
                 if let Some(c) = contact.filter(|_| params.predict_contact && !predicted) {
                     predicted = true;
                     if self.predict_contact(c, nf, ws) {
-                        // The predicted contacts are in `ws.h` for the rest of this
-                        // iteration's attempts.
+                        // The predicted contacts stay in `ws.h` for the rest of this
+                        // iteration's attempts; a later (more damped) attempt solves with
+                        // the true gradient, so there they only stiffen those nodes.
                         if !ws.factor.cholesky_shifted_from(&ws.h, &ws.shift) {
                             lambda *= 10.0;
                             continue;
@@ -1029,9 +1030,9 @@ impl Rod {
     }
 
     /// The contact predictor of [`SolverParams::predict_contact`]: adds k_c·n nᵀ to `ws.h`
-    /// and k_c·(p + δ)·n to `ws.predicted_g` for each free node queried at the current
-    /// iterate (penetration p below the onset −δ, wall normal n) whose step `ws.step` reaches
-    /// past the onset (p + n·step > 0); false if there is none.
+    /// and k_c·(p − onset)·n to `ws.predicted_g` for each free node queried at the current
+    /// iterate (penetration p below [`Contact::onset`], wall normal n) whose step `ws.step`
+    /// reaches past the middle of the onset (p + n·step > offset); false if there is none.
     fn predict_contact(&self, c: &Contact, nf: usize, ws: &mut Workspace) -> bool {
         ws.predicted_g.clear();
         ws.predicted_g.resize(3 * nf, 0.0);
@@ -1235,7 +1236,7 @@ impl Rod {
         if let Some(c) = contact.map(|c| c.self_law()) {
             for p in &ws.pairs {
                 let (pen, s, t, nrm) = self.self_overlap(x, p);
-                if pen <= -c.smoothing {
+                if pen <= c.onset() {
                     continue;
                 }
                 // E(p), p = r − |x_a(s) − x_b(t)| at the closest points (fixed s, t: the
@@ -1334,11 +1335,11 @@ mod tests {
         assert!(it_turned < it_added, "{it_turned} vs {it_added}");
     }
 
-    /// The contact predictor changes the path, not the equilibrium: a cantilever along a
-    /// 3 mm tube, 0.5 mm off its axis (where the wall normal is defined), its tip pushed sideways (1e-3 N, ~50 mm of free deflection) into the
-    /// wall, solved from straight with and without it (the first Newton step carries the tip
-    /// far into the wall), ends within 1e-4 mm node by node; with the offset law the pressed
-    /// tip sits `offset` deeper.
+    /// The contact predictor changes the path, not the equilibrium: a cantilever in a 3 mm
+    /// tube, 0.5 mm off its axis (where the wall normal is defined), its tip pushed sideways
+    /// (1e-3 N, ~50 mm of free deflection) into the wall, solved from straight with and
+    /// without it (the first Newton step carries the tip far into the wall), ends within
+    /// 1e-4 mm node by node; with the offset law the pressed tip sits `offset` deeper.
     #[test]
     fn contact_predictor_reaches_the_same_equilibrium() {
         let lumen = tube_lumen();
