@@ -82,16 +82,23 @@ impl Branch {
     pub fn nearest_lumen(&self, p: &Vec3) -> (f64, usize, f64) {
         let mut best = (f64::INFINITY, 0, 0.0);
         for s in 0..self.segments() {
-            let (a, c) = (&self.points[s], &self.points[s + 1]);
-            let t = segment_param(p, a, c);
-            let q = a * (1.0 - t) + c * t;
-            let r = self.radii[s] * (1.0 - t) + self.radii[s + 1] * t;
-            let score = (p - q).norm() - r;
+            let (score, t) = self.segment_score(p, s);
             if score < best.0 {
                 best = (score, s, t);
             }
         }
         best
+    }
+
+    /// Distance from `p` to segment `s` minus the radius there (mm), and the parameter t of
+    /// the segment's point nearest to `p`.
+    #[inline]
+    fn segment_score(&self, p: &Vec3, s: usize) -> (f64, f64) {
+        let (a, c) = (&self.points[s], &self.points[s + 1]);
+        let t = segment_param(p, a, c);
+        let q = a * (1.0 - t) + c * t;
+        let r = self.radii[s] * (1.0 - t) + self.radii[s + 1] * t;
+        ((p - q).norm() - r, t)
     }
 
     /// Number of polyline segments.
@@ -231,6 +238,95 @@ pub struct Anatomy {
     /// Parent branch of each branch in the tree rooted at the insertion branch.
     pub parent: Vec<Option<usize>>,
     graph: graph::Graph,
+    snap_index: SnapIndex,
+}
+
+/// Centreline segments per run of [`SnapIndex`].
+const SNAP_RUN: usize = 8;
+
+/// Bounding spheres of runs of [`SNAP_RUN`] consecutive centreline segments, so that
+/// [`Anatomy::snap`] skips runs that cannot hold the nearest lumen (the scripted expert and
+/// the path-length reward snap the device tips every control step).
+#[derive(Debug, Clone)]
+struct SnapIndex {
+    /// In (branch, first segment) order.
+    runs: Vec<SnapRun>,
+}
+
+#[derive(Debug, Clone)]
+struct SnapRun {
+    branch: usize,
+    segments: std::ops::Range<usize>,
+    /// A sphere holding every centreline point of the run (mm).
+    centre: Vec3,
+    radius: f64,
+    /// The largest lumen radius of the run (mm).
+    max_lumen: f64,
+}
+
+impl SnapIndex {
+    fn new(branches: &[Branch]) -> Self {
+        let mut runs = Vec::new();
+        for (bi, b) in branches.iter().enumerate() {
+            let n = b.segments();
+            for first in (0..n).step_by(SNAP_RUN) {
+                let segments = first..(first + SNAP_RUN).min(n);
+                let pts = &b.points[segments.start..=segments.end];
+                let (lo, hi) = pts
+                    .iter()
+                    .fold((pts[0], pts[0]), |(lo, hi), q| (lo.inf(q), hi.sup(q)));
+                let centre = (lo + hi) * 0.5;
+                let radius = pts.iter().map(|q| (q - centre).norm()).fold(0.0, f64::max);
+                let max_lumen = b.radii[segments.start..=segments.end]
+                    .iter()
+                    .copied()
+                    .fold(f64::NEG_INFINITY, f64::max);
+                runs.push(SnapRun {
+                    branch: bi,
+                    segments,
+                    centre,
+                    radius,
+                    max_lumen,
+                });
+            }
+        }
+        SnapIndex { runs }
+    }
+
+    /// The same position as a scan of every segment of every branch in order (the first
+    /// segment with the smallest score): a run is skipped only when a lower bound of its
+    /// scores (distance to its sphere minus its largest radius) is not below the best so far.
+    fn snap(&self, branches: &[Branch], p: &Vec3) -> BranchPos {
+        let mut best = (
+            f64::INFINITY,
+            BranchPos {
+                branch: 0,
+                segment: 0,
+                t: 0.0,
+            },
+        );
+        for run in &self.runs {
+            let bound = (p - run.centre).norm() - run.radius - run.max_lumen;
+            if bound >= best.0 {
+                continue;
+            }
+            let b = &branches[run.branch];
+            for s in run.segments.clone() {
+                let (score, t) = b.segment_score(p, s);
+                if score < best.0 {
+                    best = (
+                        score,
+                        BranchPos {
+                            branch: run.branch,
+                            segment: s,
+                            t,
+                        },
+                    );
+                }
+            }
+        }
+        best.1
+    }
 }
 
 impl Anatomy {
@@ -378,6 +474,7 @@ impl Anatomy {
                 targets,
             });
         }
+        let snap_index = SnapIndex::new(&branches);
         Ok(Anatomy {
             id: config.id.clone(),
             config_path: config_path.to_path_buf(),
@@ -389,6 +486,7 @@ impl Anatomy {
             fluoro,
             parent,
             graph,
+            snap_index,
         })
     }
 
@@ -443,7 +541,7 @@ impl Anatomy {
     /// (distance to the segment − local radius), so a point inside a vessel snaps to that
     /// vessel even where a wider one runs close by.
     pub fn snap(&self, p: &Vec3) -> BranchPos {
-        snap_to(&self.branches, p)
+        self.snap_index.snap(&self.branches, p)
     }
 
     /// Shortest distances along the centrelines from `from` to every graph node.
@@ -516,6 +614,8 @@ fn segment_param(p: &Vec3, a: &Vec3, b: &Vec3) -> f64 {
     }
 }
 
+/// [`Anatomy::snap`] by scanning every segment (the reference of [`SnapIndex`]).
+#[cfg(test)]
 fn snap_to(branches: &[Branch], p: &Vec3) -> BranchPos {
     let mut best = (
         f64::INFINITY,
@@ -688,4 +788,43 @@ fn spanning_tree(n: usize, junctions: &[Junction], root: usize) -> Vec<Option<us
         }
     }
     parent
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn indexed_snap_equals_the_full_scan() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/anatomy/kcl-mt.toml");
+        let a = Anatomy::load(&path).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let (mut inside, mut far) = (0, 0);
+        for k in 0..20_000 {
+            // Points scattered about the centrelines (inside and outside the lumen) and, one
+            // in ten, anywhere in a box around the whole tree.
+            let p = if k % 10 == 0 {
+                Vec3::from_fn(|_, _| rng.random_range(-300.0..300.0))
+            } else {
+                let b = &a.branches[rng.random_range(0..a.branches.len())];
+                let q = b.points[rng.random_range(0..b.points.len())];
+                q + Vec3::from_fn(|_, _| rng.random_range(-8.0..8.0))
+            };
+            let (want, got) = (snap_to(&a.branches, &p), a.snap(&p));
+            assert_eq!(
+                (want.branch, want.segment, want.t.to_bits()),
+                (got.branch, got.segment, got.t.to_bits()),
+                "{p:?}"
+            );
+            let (score, _) = a.branches[got.branch].segment_score(&p, got.segment);
+            if score < 0.0 {
+                inside += 1;
+            } else if score > 20.0 {
+                far += 1;
+            }
+        }
+        // Both kinds of query were exercised.
+        assert!(inside > 5_000 && far > 500, "{inside} inside, {far} far");
+    }
 }
