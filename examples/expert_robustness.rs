@@ -7,8 +7,9 @@
 //! `cargo run --release --example expert_robustness -- [snap|cont] [lica|rica] [train|test]
 //! [--env FILE] [--attempt K] [--noise SD --noise-steps N --seeds S] [--lead-min MM
 //! --lead-max MM --look-ahead MM --retract MM --backoff MM --junction-wait STEPS --cath-off MM
-//! --pull-back-loops 0|1 --aim-past-ostium 0|1 --hold-engaged-catheter 0|1] [--trace]` (the last ten override the
-//! attempt's parameters; --trace prints the devices every 10 steps)
+//! --pull-back-loops 0|1 --aim-past-ostium 0|1 --hold-engaged-catheter 0|1] [--trace [--trace-every N]]` (the last ten override
+//! the attempt's parameters; --trace prints the devices and the expert's state every N = 10
+//! steps)
 //!
 //! Without noise every target of the split is driven once (training targets: every other
 //! one, as `record` visits them). With noise, seed s drives every fourth target starting at
@@ -68,6 +69,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         None => "configs/env.toml".into(),
     };
     let trace = args.iter().any(|a| a == "--trace");
+    let trace_every = flag("--trace-every", 10.0)?.max(1.0) as usize;
     let mut env = MtEnv::load(Path::new(&env_path))?;
     let anatomy = env.anatomy().clone();
     let (mut reached, mut episodes) = (0, 0);
@@ -99,7 +101,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
                 let tr = env.step_checked(&a)?;
                 steps += 1;
-                if trace && steps % 10 == 0 {
+                if trace && steps % trace_every == 0 {
                     let sim = env.sim();
                     let name = |d| {
                         let p = sim.tip(d);
@@ -107,12 +109,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         format!("{} @{:.0}", anatomy.branches[q.branch].name, p.z)
                     };
                     println!(
-                        "  step {steps}: wire {:.0} mm in, tip {}; catheter {:.0} mm in, tip {}; action {:?}",
+                        "  step {steps}: wire {:.0} mm in, tip {}; catheter {:.0} mm in, tip {}; action {:?}; {}",
                         sim.inserted(DeviceId::Guidewire),
                         name(DeviceId::Guidewire),
                         sim.inserted(DeviceId::Catheter),
                         name(DeviceId::Catheter),
-                        a.map(|x| (x * 100.0).round() / 100.0)
+                        a.map(|x| (x * 100.0).round() / 100.0),
+                        ctl.state()
                     );
                 }
                 if tr.terminated || tr.truncated {

@@ -249,6 +249,15 @@ impl ScriptedController {
         best.1
     }
 
+    /// The expert's state in one line (phase, back-outs since progress, best path lengths to
+    /// the target in mm), for traces.
+    pub fn state(&self) -> String {
+        format!(
+            "{:?}, retries {}, best wire path {:.0} mm, best catheter path {:.0} mm",
+            self.phase, self.retries, self.best_path_mm, self.cath_best_mm
+        )
+    }
+
     /// Speeds for [guidewire, catheter] this control step.
     pub fn act(&mut self, anatomy: &Anatomy, sim: &Simulator) -> [Actuation; 2] {
         let p = self.params;
