@@ -206,7 +206,10 @@ fn scripted_expert_on_twenty_generated_anatomies() {
     // The goal: >= 95 % of the held-out targets. Measured with examples/generated_expert
     // (every other held-out target of seeds 0-4 and 5-9, 400 episodes, 2026-12-20): 394/400
     // (98.5 %); these 20 episodes: 20/20 (18/20 with the expert before 2026-12-20). Failures
-    // are whole sides of single anatomies, so one lost side costs one of these 20.
+    // are whole sides of single anatomies, so one lost side costs one of these 20. The expert's
+    // rules were chosen on seeds 0-9, where these 20 anatomies lie; on fresh seeds 10-39 it
+    // reaches 1,104/1,200 (92.0 %, docs/results/README.md), so a change of the simulator's
+    // numerics that moves whole sides can fail this test without being worse.
     assert!(
         total * 100 >= 95 * all.len(),
         "scripted expert reached {total}/{}:\n{}",
