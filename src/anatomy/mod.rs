@@ -306,7 +306,8 @@ impl SnapIndex {
             },
         );
         for run in &self.runs {
-            let bound = (p - run.centre).norm() - run.radius - run.max_lumen;
+            // 1 nm of margin against the bound's own rounding.
+            let bound = (p - run.centre).norm() - run.radius - run.max_lumen - 1e-6;
             if bound >= best.0 {
                 continue;
             }
