@@ -297,36 +297,26 @@ impl SnapIndex {
     /// segment with the smallest score): a run is skipped only when a lower bound of its
     /// scores (distance to its sphere minus its largest radius) is not below the best so far.
     fn snap(&self, branches: &[Branch], p: &Vec3) -> BranchPos {
-        let mut best = (
-            f64::INFINITY,
-            BranchPos {
-                branch: 0,
-                segment: 0,
-                t: 0.0,
-            },
-        );
+        // (score, branch, segment, t) of the best segment so far.
+        let mut best = (f64::INFINITY, 0, 0, 0.0);
         for run in &self.runs {
             // 1 nm of margin against the bound's own rounding.
             let bound = (p - run.centre).norm() - run.radius - run.max_lumen - 1e-6;
             if bound >= best.0 {
                 continue;
             }
-            let b = &branches[run.branch];
             for s in run.segments.clone() {
-                let (score, t) = b.segment_score(p, s);
+                let (score, t) = branches[run.branch].segment_score(p, s);
                 if score < best.0 {
-                    best = (
-                        score,
-                        BranchPos {
-                            branch: run.branch,
-                            segment: s,
-                            t,
-                        },
-                    );
+                    best = (score, run.branch, s, t);
                 }
             }
         }
-        best.1
+        BranchPos {
+            branch: best.1,
+            segment: best.2,
+            t: best.3,
+        }
     }
 }
 
@@ -615,33 +605,6 @@ fn segment_param(p: &Vec3, a: &Vec3, b: &Vec3) -> f64 {
     }
 }
 
-/// [`Anatomy::snap`] by scanning every segment (the reference of [`SnapIndex`]).
-#[cfg(test)]
-fn snap_to(branches: &[Branch], p: &Vec3) -> BranchPos {
-    let mut best = (
-        f64::INFINITY,
-        BranchPos {
-            branch: 0,
-            segment: 0,
-            t: 0.0,
-        },
-    );
-    for (bi, b) in branches.iter().enumerate() {
-        let (score, segment, t) = b.nearest_lumen(p);
-        if score < best.0 {
-            best = (
-                score,
-                BranchPos {
-                    branch: bi,
-                    segment,
-                    t,
-                },
-            );
-        }
-    }
-    best.1
-}
-
 /// How far outside the lumen the configured insertion point may lie (mm). The devices enter
 /// on the centreline point nearest to it, so a point farther out names another place than
 /// the one meant (a typo, another frame), and the simulation would start somewhere else.
@@ -812,9 +775,18 @@ mod tests {
                 let q = b.points[rng.random_range(0..b.points.len())];
                 q + Vec3::from_fn(|_, _| rng.random_range(-8.0..8.0))
             };
-            let (want, got) = (snap_to(&a.branches, &p), a.snap(&p));
+            // The reference: every segment of every branch in order, the first smallest
+            // score.
+            let mut want = (f64::INFINITY, 0, 0, 0.0);
+            for (bi, b) in a.branches.iter().enumerate() {
+                let (score, s, t) = b.nearest_lumen(&p);
+                if score < want.0 {
+                    want = (score, bi, s, t);
+                }
+            }
+            let got = a.snap(&p);
             assert_eq!(
-                (want.branch, want.segment, want.t.to_bits()),
+                (want.1, want.2, want.3.to_bits()),
                 (got.branch, got.segment, got.t.to_bits()),
                 "{p:?}"
             );
