@@ -4,10 +4,13 @@
 //! steps, where the failures ended) and the totals per type.
 //!
 //! `cargo run --release --example generated_expert -- [SEEDS] [FIRST_SEED] [EVERY]
-//! [--centreline-aim] [--hold-engaged-catheter]` (default 5, 0, 1; EVERY = k drives only every
-//! k-th held-out target of each side, for a quick look; the flags turn
+//! [--centreline-aim] [--hold-engaged-catheter] [--attempts K]` (default 5, 0, 1; EVERY = k
+//! drives only every k-th held-out target of each side, for a quick look; the flags turn
 //! `ScriptedParams::aim_past_ostium` off, the expert before 2026-12-20, and
-//! `ScriptedParams::hold_engaged_catheter` on)
+//! `ScriptedParams::hold_engaged_catheter` on; `--attempts=K` (default 1) drives a missed
+//! target again from the insertion with the parameters of the next attempt, up to K episodes
+//! in all (`mtnav::scripted::run_with_retries`; `mtnav record --auto` uses
+//! `scripted::ATTEMPTS` = 8), and counts both the first attempts and the targets reached within K)
 
 use std::path::Path;
 use std::sync::Arc;
@@ -22,11 +25,22 @@ use mtnav::sim::{DeviceConfig, SimConfig};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (flags, positional): (Vec<String>, Vec<String>) =
         std::env::args().skip(1).partition(|a| a.starts_with("--"));
-    const FLAGS: [&str; 2] = ["--centreline-aim", "--hold-engaged-catheter"];
-    if let Some(f) = flags.iter().find(|f| !FLAGS.contains(&f.as_str())) {
+    const FLAGS: [&str; 3] = ["--centreline-aim", "--hold-engaged-catheter", "--attempts="];
+    if let Some(f) = flags.iter().find(|f| {
+        !FLAGS
+            .iter()
+            .any(|k| f.as_str() == *k || (k.ends_with('=') && f.starts_with(k)))
+    }) {
         return Err(format!("unknown flag `{f}` (known: {})", FLAGS.join(", ")).into());
     }
     let has = |f: &str| flags.iter().any(|g| g == f);
+    let attempts: u32 = match flags.iter().find_map(|f| f.strip_prefix("--attempts=")) {
+        Some(k) => k.parse().map_err(|e| format!("--attempts={k}: {e}"))?,
+        None => 1,
+    };
+    if attempts == 0 {
+        return Err("--attempts must be at least 1".into());
+    }
     let params = mtnav::scripted::ScriptedParams {
         aim_past_ostium: !has("--centreline-aim"),
         hold_engaged_catheter: has("--hold-engaged-catheter"),
@@ -43,7 +57,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let t0 = Instant::now();
     let mut totals = Vec::new();
     for arch_type in ArchType::ALL {
-        let (mut reached, mut total) = (0, 0);
+        let (mut reached, mut first_reached, mut total) = (0, 0, 0);
         for seed in first..first + seeds {
             let g = generate(arch_type, seed);
             let toml = g.write(&root.join(&g.id))?;
@@ -57,16 +71,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 cath.clone(),
                 sim.clone(),
             )?;
-            let (mut ok, mut steps, mut fails) = (0, 0, Vec::new());
+            let (mut ok, mut first_ok, mut steps, mut fails, mut retried) =
+                (0, 0, 0, Vec::new(), Vec::new());
             let targets: Vec<_> = list_targets(&anatomy, Split::Test)
                 .into_iter()
                 .filter(|t| t.index % every.max(1) == (seed as usize) % every.max(1))
                 .collect();
             for t in &targets {
-                let ep =
-                    mtnav::scripted::run_episode_with(&mut env, t, 0, 0.0, params, &mut |_| {})?;
+                let (ep, attempt) =
+                    mtnav::scripted::run_with_retries(&mut env, t, attempts, params)?;
                 if ep.info.success {
                     ok += 1;
+                    first_ok += usize::from(attempt == 1);
+                    if attempt > 1 {
+                        retried.push(format!("{t} (attempt {attempt})"));
+                    }
                     steps += ep.info.steps;
                 } else {
                     let tip = mtnav::anatomy::Vec3::from(ep.info.guidewire_tip);
@@ -81,7 +100,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
             println!(
-                "{:<16} reached {ok:>2}/{}  mean {:>5.1} steps  {:>6.1} s elapsed  {}",
+                "{:<16} reached {ok:>2}/{}  mean {:>5.1} steps  {:>6.1} s elapsed  {}{}",
                 g.id,
                 targets.len(),
                 steps as f64 / ok.max(1) as f64,
@@ -90,29 +109,51 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     String::new()
                 } else {
                     format!("not reached: {}", fails.join(", "))
+                },
+                if retried.is_empty() {
+                    String::new()
+                } else {
+                    format!("  after a retry: {}", retried.join(", "))
                 }
             );
             reached += ok;
+            first_reached += first_ok;
             total += targets.len();
         }
-        totals.push((arch_type, reached, total));
+        totals.push((arch_type, reached, first_reached, total));
     }
     let _ = std::fs::remove_dir_all(&root);
-    println!("\ntype     reached");
-    let (mut r, mut n) = (0, 0);
-    for (t, reached, total) in totals {
-        println!(
-            "{:<8} {reached}/{total} ({:.0} %)",
-            t.name(),
-            100.0 * reached as f64 / total as f64
-        );
+    let pct = |a: usize, b: usize| 100.0 * a as f64 / b.max(1) as f64;
+    if attempts > 1 {
+        println!("\ntype     reached within {attempts} attempts   on the first attempt");
+    } else {
+        println!("\ntype     reached");
+    }
+    let (mut r, mut r1, mut n) = (0, 0, 0);
+    for (t, reached, first, total) in totals {
+        let within = format!("{reached}/{total} ({:.0} %)", pct(reached, total));
+        if attempts > 1 {
+            println!(
+                "{:<8} {within:<27} {first}/{total} ({:.0} %)",
+                t.name(),
+                pct(first, total)
+            );
+        } else {
+            println!("{:<8} {within}", t.name());
+        }
         r += reached;
+        r1 += first;
         n += total;
     }
-    println!(
-        "all      {r}/{n} ({:.1} %) in {:.0} s",
-        100.0 * r as f64 / n as f64,
-        t0.elapsed().as_secs_f64()
-    );
+    let within = format!("{r}/{n} ({:.1} %)", pct(r, n));
+    if attempts > 1 {
+        println!(
+            "all      {within:<27} {r1}/{n} ({:.1} %)   in {:.0} s",
+            pct(r1, n),
+            t0.elapsed().as_secs_f64()
+        );
+    } else {
+        println!("all      {within} in {:.0} s", t0.elapsed().as_secs_f64());
+    }
     Ok(())
 }

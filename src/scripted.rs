@@ -95,19 +95,30 @@ impl ScriptedParams {
     /// state (e.g. its rotation snapped to the recording studio's ±24° per step), so a retry
     /// should not repeat the failed approach exactly.
     pub fn varied(attempt: u32) -> Self {
+        ScriptedParams::default().for_attempt(attempt)
+    }
+
+    /// These parameters for attempt `attempt` ([`Self::varied`] from them): unchanged for
+    /// attempt 0, otherwise the look-ahead and retraction drawn as there.
+    pub fn for_attempt(self, attempt: u32) -> Self {
         use rand::{Rng, SeedableRng};
-        let d = ScriptedParams::default();
         if attempt == 0 {
-            return d;
+            return self;
         }
         let mut rng = rand::rngs::StdRng::seed_from_u64(0x5eed_0000 + attempt as u64);
         ScriptedParams {
             look_ahead_mm: rng.random_range(8.0..14.0),
             retract_mm: rng.random_range(15.0..30.0),
-            ..d
+            ..self
         }
     }
 }
+
+/// Episodes the scripted expert may drive at one target before giving it up, each from the
+/// insertion with the parameters of the next attempt ([`ScriptedParams::for_attempt`]): a
+/// clinician whose approach fails withdraws and approaches again differently. `mtnav record
+/// --auto` records so; [`run_with_retries`] drives so.
+pub const ATTEMPTS: u32 = 8;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
@@ -474,6 +485,25 @@ pub fn run_episode_observed(
         ScriptedParams::default(),
         after_step,
     )
+}
+
+/// The expert at `target` as `mtnav record --auto` drives it: up to `attempts` episodes (seed
+/// 0, no noise), attempt k with `params.for_attempt(k)`, until one reaches the target. Returns
+/// the last episode and how many were driven.
+pub fn run_with_retries(
+    env: &mut crate::env::MtEnv,
+    target: &crate::env::TargetRef,
+    attempts: u32,
+    params: ScriptedParams,
+) -> Result<(ScriptedEpisode, u32), crate::env::EnvError> {
+    let mut attempt = 0;
+    loop {
+        let ep = run_episode_with(env, target, 0, 0.0, params.for_attempt(attempt), &mut |_| {})?;
+        attempt += 1;
+        if ep.info.success || attempt >= attempts {
+            return Ok((ep, attempt));
+        }
+    }
 }
 
 /// [`run_episode_observed`] with the expert's parameters `params`.

@@ -72,7 +72,7 @@ pub fn record(a: &RecordArgs) -> anyhow::Result<()> {
 
 /// Attempts of the scripted demonstrator per target before it is skipped; each uses other
 /// expert parameters ([`crate::scripted::ScriptedParams::varied`]).
-const AUTO_ATTEMPTS: u32 = 8;
+const AUTO_ATTEMPTS: u32 = mtnav::scripted::ATTEMPTS;
 
 /// Scripted demonstrations: up to [`AUTO_ATTEMPTS`] attempts per target; an unsuccessful one
 /// is discarded.
