@@ -4,7 +4,7 @@
 //! steps, where the failures ended) and the totals per type.
 //!
 //! `cargo run --release --example generated_expert -- [SEEDS] [FIRST_SEED] [EVERY]
-//! [--centreline-aim] [--hold-engaged-catheter] [--attempts K]` (default 5, 0, 1; EVERY = k
+//! [--centreline-aim] [--hold-engaged-catheter] [--attempts=K]` (default 5, 0, 1; EVERY = k
 //! drives only every k-th held-out target of each side, for a quick look; the flags turn
 //! `ScriptedParams::aim_past_ostium` off, the expert before 2026-12-20, and
 //! `ScriptedParams::hold_engaged_catheter` on; `--attempts=K` (default 1) drives a missed

@@ -498,7 +498,14 @@ pub fn run_with_retries(
 ) -> Result<(ScriptedEpisode, u32), crate::env::EnvError> {
     let mut attempt = 0;
     loop {
-        let ep = run_episode_with(env, target, 0, 0.0, params.for_attempt(attempt), &mut |_| {})?;
+        let ep = run_episode_with(
+            env,
+            target,
+            0,
+            0.0,
+            params.for_attempt(attempt),
+            &mut |_| {},
+        )?;
         attempt += 1;
         if ep.info.success || attempt >= attempts {
             return Ok((ep, attempt));

@@ -165,7 +165,7 @@ fn scripted_expert_on_twenty_generated_anatomies() {
     let cath = DeviceConfig::load(Path::new("configs/devices/catheter.toml")).unwrap();
     let sim = SimConfig::load(Path::new("configs/sim.toml")).unwrap();
     let mut reached = std::collections::BTreeMap::new();
-    let (mut lines, mut first) = (Vec::new(), 0);
+    let mut lines = Vec::new();
     let all = twenty("expert");
     for (k, (t, seed, a)) in all.iter().enumerate() {
         let a = Arc::new(a.clone());
@@ -180,23 +180,15 @@ fn scripted_expert_on_twenty_generated_anatomies() {
         )
         .unwrap();
         let target = TargetRef::new(["lica", "rica"][k % 2], Split::Test, (3 * k) % 10);
-        // As `mtnav record --auto` drives it: a missed target is approached again.
-        let (ep, attempts) = mtnav::scripted::run_with_retries(
-            &mut env,
-            &target,
-            mtnav::scripted::ATTEMPTS,
-            Default::default(),
-        )
-        .unwrap();
+        let ep = mtnav::scripted::run_episode(&mut env, &target, 0).unwrap();
         assert!(
             ep.info.sim_error.is_none(),
             "{t} seed {seed}: {:?}",
             ep.info.sim_error
         );
         *reached.entry(t.name()).or_insert(0) += usize::from(ep.info.success);
-        first += usize::from(ep.info.success && attempts == 1);
         lines.push(format!(
-            "{t} seed {seed} {target}: {} in {} steps (attempt {attempts})",
+            "{t} seed {seed} {target}: {} in {} steps",
             if ep.info.success {
                 "reached"
             } else {
@@ -208,19 +200,18 @@ fn scripted_expert_on_twenty_generated_anatomies() {
     let total: usize = reached.values().sum();
     println!("{}", lines.join("\n"));
     println!(
-        "scripted expert: {total}/{} held-out targets reached within {} attempts, {first} on \
-         the first ({reached:?})",
-        all.len(),
-        mtnav::scripted::ATTEMPTS
+        "scripted expert: {total}/{} held-out targets reached ({reached:?})",
+        all.len()
     );
     // The issue's goal: >= 95 % of the held-out targets. Measured with examples/generated_expert
     // (every other held-out target of seeds 0-4 and 5-9, 400 episodes, 2026-12-20): 394/400
     // (98.5 %); these 20 episodes: 20/20 (18/20 with the expert before 2026-12-20). Failures
     // are whole sides of single anatomies, so one lost side costs one of these 20. The expert's
     // rules were chosen on seeds 0-9, where these 20 anatomies lie; on fresh seeds 10-39 it
-    // reaches 1,104/1,200 (92.0 %) on the first approach and 1,180/1,200 (98.3 %) within the
-    // 8 attempts driven here (docs/results/README.md): with retries, a change of the
-    // simulator's numerics that flips one side's first approach does not fail this test.
+    // reaches 1,104/1,200 (92.0 %) on the first approach, which this test drives, and
+    // 1,180/1,200 (98.3 %) with `record --auto`'s retries (scripted::run_with_retries;
+    // docs/results/README.md), so a change of the simulator's numerics that moves whole sides
+    // can fail this test without being worse.
     assert!(
         total * 100 >= 95 * all.len(),
         "scripted expert reached {total}/{}:\n{}",

@@ -9,6 +9,7 @@ use mtnav::demo::{self, Demonstrator};
 use mtnav::env::{EnvConfig, MtEnv, Tracking};
 use mtnav::plot::{self, Line, Markers, Scene, Shape, colours};
 use mtnav::record::{self, App, Outcome, Session};
+use mtnav::scripted::ATTEMPTS;
 
 /// Options of `mtnav record`.
 pub struct RecordArgs<'a> {
@@ -70,11 +71,8 @@ pub fn record(a: &RecordArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Attempts of the scripted demonstrator per target before it is skipped; each uses other
-/// expert parameters ([`crate::scripted::ScriptedParams::varied`]).
-const AUTO_ATTEMPTS: u32 = mtnav::scripted::ATTEMPTS;
-
-/// Scripted demonstrations: up to [`AUTO_ATTEMPTS`] attempts per target; an unsuccessful one
+/// Scripted demonstrations: up to [`ATTEMPTS`] attempts per target, each with other expert
+/// parameters ([`mtnav::scripted::ScriptedParams::varied`]); an unsuccessful one
 /// is discarded.
 fn record_auto(mut session: Session, count: usize) -> anyhow::Result<()> {
     let bar = ProgressBar::new(count as u64);
@@ -92,7 +90,7 @@ fn record_auto(mut session: Session, count: usize) -> anyhow::Result<()> {
         let target = session.target().clone();
         bar.set_message(format!("target {target}"));
         let mut done = false;
-        for attempt in 0..AUTO_ATTEMPTS {
+        for attempt in 0..ATTEMPTS {
             match record::auto::drive_one(&mut session, attempt)? {
                 Outcome::Reached => {
                     let path = session.keep()?;
@@ -130,7 +128,7 @@ fn record_auto(mut session: Session, count: usize) -> anyhow::Result<()> {
     outln!("{kept} scripted demonstration(s) kept")?;
     if !skipped.is_empty() {
         outln!(
-            "not reached after {AUTO_ATTEMPTS} attempts (skipped): {}",
+            "not reached after {ATTEMPTS} attempts (skipped): {}",
             skipped.join(", ")
         )?;
     }
