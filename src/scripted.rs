@@ -83,7 +83,7 @@ impl Default for ScriptedParams {
             catheter_off_mm: 10.0,
             pull_back_loops: true,
             aim_past_ostium: true,
-            hold_engaged_catheter: false,
+            hold_engaged_catheter: true,
         }
     }
 }

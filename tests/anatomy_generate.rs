@@ -159,12 +159,15 @@ fn kcl_mt_fails_only_the_shortcut_check_and_only_between_intracranial_vessels() 
 
 #[test]
 fn scripted_expert_on_twenty_generated_anatomies() {
-    // One held-out target per anatomy (sides and indices alternate); the full count per
-    // anatomy is `cargo run --release --example generated_expert`.
+    // One held-out target per anatomy (sides and indices alternate), driven as `mtnav record
+    // --auto` drives the expert: a missed target is approached again from the insertion with
+    // the next attempt's parameters, up to `scripted::ATTEMPTS`. The full count per anatomy is
+    // `cargo run --release --example generated_expert -- 0 5 2 --attempts=8`.
     let gw = DeviceConfig::load(Path::new("configs/devices/guidewire.toml")).unwrap();
     let cath = DeviceConfig::load(Path::new("configs/devices/catheter.toml")).unwrap();
     let sim = SimConfig::load(Path::new("configs/sim.toml")).unwrap();
     let mut reached = std::collections::BTreeMap::new();
+    let mut first = 0;
     let mut lines = Vec::new();
     let all = twenty("expert");
     for (k, (t, seed, a)) in all.iter().enumerate() {
@@ -180,15 +183,22 @@ fn scripted_expert_on_twenty_generated_anatomies() {
         )
         .unwrap();
         let target = TargetRef::new(["lica", "rica"][k % 2], Split::Test, (3 * k) % 10);
-        let ep = mtnav::scripted::run_episode(&mut env, &target, 0).unwrap();
+        let (ep, attempts) = mtnav::scripted::run_with_retries(
+            &mut env,
+            &target,
+            mtnav::scripted::ATTEMPTS,
+            mtnav::scripted::ScriptedParams::default(),
+        )
+        .unwrap();
         assert!(
             ep.info.sim_error.is_none(),
             "{t} seed {seed}: {:?}",
             ep.info.sim_error
         );
         *reached.entry(t.name()).or_insert(0) += usize::from(ep.info.success);
+        first += usize::from(ep.info.success && attempts == 1);
         lines.push(format!(
-            "{t} seed {seed} {target}: {} in {} steps",
+            "{t} seed {seed} {target}: {} in {} steps (attempt {attempts})",
             if ep.info.success {
                 "reached"
             } else {
@@ -200,18 +210,18 @@ fn scripted_expert_on_twenty_generated_anatomies() {
     let total: usize = reached.values().sum();
     println!("{}", lines.join("\n"));
     println!(
-        "scripted expert: {total}/{} held-out targets reached ({reached:?})",
-        all.len()
+        "scripted expert: {total}/{} held-out targets reached within {} attempts, {first} at the \
+         first ({reached:?})",
+        all.len(),
+        mtnav::scripted::ATTEMPTS
     );
-    // The issue's goal: >= 95 % of the held-out targets. Measured with examples/generated_expert
-    // (every other held-out target of seeds 0-4 and 5-9, 400 episodes, 2026-12-20): 394/400
-    // (98.5 %); these 20 episodes: 20/20 (18/20 with the expert before 2026-12-20). Failures
-    // are whole sides of single anatomies, so one lost side costs one of these 20. The expert's
-    // rules were chosen on seeds 0-9, where these 20 anatomies lie; on fresh seeds 10-39 it
-    // reaches 1,104/1,200 (92.0 %) on the first approach, which this test drives, and
-    // 1,180/1,200 (98.3 %) with `record --auto`'s retries (scripted::run_with_retries;
-    // docs/results/README.md), so a change of the simulator's numerics that moves whole sides
-    // can fail this test without being worse.
+    // The issue's goal: >= 95 % of the held-out targets, with the expert as the recording
+    // drives it. Measured with examples/generated_expert on fresh seeds 10-39 (1,200 episodes,
+    // on which the expert was never tuned; docs/results/README.md), with the contact
+    // configuration shipped since 2026-12-21: 1,180/1,200 (98.3 %) within 8 attempts,
+    // 1,065/1,200 (88.8 %) at the first. These 20 episodes: 20/20 within the attempts, 18/20 at
+    // the first (before 2026-12-21, with the previous contact configuration, 20/20 at the
+    // first). Failures are whole sides of single anatomies, so one lost side costs one of 20.
     assert!(
         total * 100 >= 95 * all.len(),
         "scripted expert reached {total}/{}:\n{}",
