@@ -206,15 +206,22 @@ fn substeps_along_a_navigation_reach_the_force_tolerance() {
 /// open loop with a 10× tighter force tolerance, move the wire tip along the same path (within
 /// 1 mm at every step).
 ///
-/// Fails (issue 13 item 3 open), measured with `cargo run --release --example
-/// replay_tolerance -- lica 0` at 1.5 mm nodes: the 1e-4 N replay leaves the 1e-3 N path by
+/// Fails (issue 13 item 3 open). With the contact configuration shipped since 2026-12-21
+/// (`cargo run --release --example replay_tolerance -- lica 0`): the 1e-4 N replay leaves the
+/// 1e-3 N path by > 1 mm at step 11 and by 61 mm at step 83 of 134, while 1e-4, 1e-5 and
+/// 1e-6 N agree within 1 mm to steps 60 / 79 and a tight solve with the translations scaled
+/// by 1 - 1e-9 stays within 0.084 mm throughout — the 1e-3 N tolerance is loose along the
+/// soft modes (the wider contact onset is softer), not the navigation chaotic here; with
+/// `step_tolerance_mm = 0.01` (25.0 instead of 18.9 iterations per substep) the paths first
+/// part by > 1 mm at step 72 (7.2 mm at most). Before (1.5 mm nodes, the previous contact
+/// configuration): the 1e-4 N replay left the 1e-3 N path by
 /// 1.4-2.2 mm at steps 41 and 51 (where 1e-4, 1e-5 and 1e-6 N agree within 0.07 mm: the
 /// default tolerance is loose along soft modes; 1e-4 and 1e-5 N first part by > 1 mm at
 /// step 54) and by 30 mm after step 114. The late part is not a tolerance effect: at a tight
 /// solve (1e-6 N and a 1e-3 mm Newton step) the same actions with every translation speed
 /// scaled by 1 - 1e-9 jump apart at step 95 (< 0.01 mm before, > 0.1 mm at it) and by 25 mm
 /// later, so no tolerance gives 1 mm over this whole navigation.
-#[ignore = "fails (issue 13 item 3): 1e-3 vs 1e-4 N differ 2.2 mm at step 51 and 30 mm after a snap at step ~95 that a 1e-9 change of the actions also triggers; see the doc comment"]
+#[ignore = "fails (issue 13 item 3): 1e-3 vs 1e-4 N part by > 1 mm at step 11 and by 61 mm at step 83 (the 1e-3 N tolerance is loose along soft modes); see the doc comment"]
 #[test]
 fn a_navigation_replayed_at_a_tighter_tolerance_follows_the_same_tip_path() {
     let (a, mut sim) = kcl();
