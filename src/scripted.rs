@@ -62,9 +62,10 @@ pub struct ScriptedParams {
     /// below it). Measured on kcl-mt (`mtnav sim bench --perturbed 5`, this set to true):
     /// 98 / 100 perturbed navigations reached with it, 81 / 100 without (LICA 49 vs 27 of
     /// 50), the unperturbed ones unchanged (3,036 steps); generated anatomies
-    /// (`examples/generated_expert.rs -- 5 0 2` and `-- 5 5 2`) 394 / 400 either way. Off by
-    /// default until the training defaults are next re-run (it changes the noisy expert
-    /// replay of `mtnav train`). Not used with `torsion = true`, where it lost LICA targets
+    /// (`examples/generated_expert.rs -- 5 0 2` and `-- 5 5 2`) 394 / 400 either way. On by
+    /// default since 2026-12-21, with the contact configuration of that day (which without
+    /// it reaches only the 10 RICA targets of `mtnav sim bench`; the shipped demos, models
+    /// and training runs were redone with both). Not used with `torsion = true`, where it lost LICA targets
     /// (0 / 10 against 10 / 10 unperturbed): the twisting tip coming out of the catheter
     /// slides on past it.
     pub hold_engaged_catheter: bool,
