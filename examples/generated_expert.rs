@@ -4,10 +4,12 @@
 //! steps, where the failures ended) and the totals per type.
 //!
 //! `cargo run --release --example generated_expert -- [SEEDS] [FIRST_SEED] [EVERY]
-//! [--centreline-aim] [--hold-engaged-catheter] [--attempts=K]` (default 5, 0, 1; EVERY = k
-//! drives only every k-th held-out target of each side, for a quick look; the flags turn
+//! [--centreline-aim] [--no-hold] [--attempts=K]` (default 5, 0, 1; EVERY = k drives only
+//! every k-th held-out target of each side, for a quick look; the flags turn
 //! `ScriptedParams::aim_past_ostium` off, the expert before 2026-12-20, and
-//! `ScriptedParams::hold_engaged_catheter` on; `--attempts=K` (default 1) drives a missed
+//! `ScriptedParams::hold_engaged_catheter` off, the expert before 2026-12-21 —
+//! `--hold-engaged-catheter`, which turned it on before, is still accepted and is now the
+//! default; `--attempts=K` (default 1) drives a missed
 //! target again from the insertion with the parameters of the next attempt, up to K episodes
 //! in all (`mtnav::scripted::run_with_retries`; `mtnav record --auto` uses
 //! `scripted::ATTEMPTS` = 8), and counts both the first attempts and the targets reached within K)
@@ -25,7 +27,12 @@ use mtnav::sim::{DeviceConfig, SimConfig};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (flags, positional): (Vec<String>, Vec<String>) =
         std::env::args().skip(1).partition(|a| a.starts_with("--"));
-    const FLAGS: [&str; 3] = ["--centreline-aim", "--hold-engaged-catheter", "--attempts="];
+    const FLAGS: [&str; 4] = [
+        "--centreline-aim",
+        "--no-hold",
+        "--hold-engaged-catheter",
+        "--attempts=",
+    ];
     if let Some(f) = flags.iter().find(|f| {
         !FLAGS
             .iter()
@@ -43,7 +50,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let params = mtnav::scripted::ScriptedParams {
         aim_past_ostium: !has("--centreline-aim"),
-        hold_engaged_catheter: has("--hold-engaged-catheter"),
+        hold_engaged_catheter: !has("--no-hold"),
         ..Default::default()
     };
     let mut args = positional.into_iter();
