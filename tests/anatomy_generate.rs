@@ -162,13 +162,12 @@ fn scripted_expert_on_twenty_generated_anatomies() {
     // One held-out target per anatomy (sides and indices alternate), driven as `mtnav record
     // --auto` drives the expert: a missed target is approached again from the insertion with
     // the next attempt's parameters, up to `scripted::ATTEMPTS`. The full count per anatomy is
-    // `cargo run --release --example generated_expert -- 0 5 2 --attempts=8`.
+    // `cargo run --release --example generated_expert -- 5 0 2 --attempts=8`.
     let gw = DeviceConfig::load(Path::new("configs/devices/guidewire.toml")).unwrap();
     let cath = DeviceConfig::load(Path::new("configs/devices/catheter.toml")).unwrap();
     let sim = SimConfig::load(Path::new("configs/sim.toml")).unwrap();
     let mut reached = std::collections::BTreeMap::new();
-    let mut first = 0;
-    let mut lines = Vec::new();
+    let (mut lines, mut first) = (Vec::new(), 0);
     let all = twenty("expert");
     for (k, (t, seed, a)) in all.iter().enumerate() {
         let a = Arc::new(a.clone());
@@ -187,7 +186,7 @@ fn scripted_expert_on_twenty_generated_anatomies() {
             &mut env,
             &target,
             mtnav::scripted::ATTEMPTS,
-            mtnav::scripted::ScriptedParams::default(),
+            Default::default(),
         )
         .unwrap();
         assert!(
@@ -210,8 +209,8 @@ fn scripted_expert_on_twenty_generated_anatomies() {
     let total: usize = reached.values().sum();
     println!("{}", lines.join("\n"));
     println!(
-        "scripted expert: {total}/{} held-out targets reached within {} attempts, {first} at the \
-         first ({reached:?})",
+        "scripted expert: {total}/{} held-out targets reached within {} attempts, {first} on \
+         the first ({reached:?})",
         all.len(),
         mtnav::scripted::ATTEMPTS
     );
@@ -225,6 +224,15 @@ fn scripted_expert_on_twenty_generated_anatomies() {
     assert!(
         total * 100 >= 95 * all.len(),
         "scripted expert reached {total}/{}:\n{}",
+        all.len(),
+        lines.join("\n")
+    );
+    // And the first approach alone, below its measured 88.8 % (1,065/1,200 on seeds 10-39):
+    // a change that costs more than a side or two of these first approaches fails here even
+    // when the retries make up for it.
+    assert!(
+        first * 100 >= 85 * all.len(),
+        "scripted expert reached only {first}/{} on the first approach:\n{}",
         all.len(),
         lines.join("\n")
     );
