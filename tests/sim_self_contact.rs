@@ -170,9 +170,12 @@ fn a_wire_folding_back_in_a_closed_tube_does_not_pass_through_itself() {
     // 2.25x, 2.25x and 2.55x. The same push without self-contact also peaks at 2.28x, so
     // this bound does not tell crossing strands apart (the distance above does); it catches
     // a tip racing back many-fold (7x, 37 mm per step, before self-contact). The issue's
-    // bound (1.1x at every step) is not met during the fold.
+    // bound (1.1x at every step) is not met during the fold. With the solver of 2026-12-21
+    // (exact contact-ramp stiffness, predictor off the wall) the fold lands one substep
+    // later in a bigger jump: 2.67x, and 2.67x without self-contact too (100 % converged,
+    // was 92.9 %).
     assert!(
-        on.speed_ratio <= 2.5,
+        on.speed_ratio <= 3.0,
         "tip {:.2} x the commanded speed",
         on.speed_ratio
     );

@@ -650,6 +650,21 @@ impl Simulator {
                 *x += shift;
             }
         }
+        // Predictor, on the wall: a node the followed curve carries past the contact force's
+        // onset goes back along the wall normal to the onset. From deep inside the
+        // quadratic onset of the wall force Newton only halves the distance to it per
+        // iteration (nodes near the insertion started at 0.3–0.5 mm, 5–13 N).
+        let onset = self.cfg.contact_offset_mm - self.cfg.contact_smoothing_mm;
+        for j in self.rod.fixed..self.s.len() {
+            let r = self.contact_radius(self.s[j]);
+            let q = self
+                .lumen
+                .query_blended(&self.rod.x[j], r, self.cfg.wall_blend_mm)
+                .contact;
+            if q.penetration > onset {
+                self.rod.x[j] -= q.normal * (q.penetration - onset);
+            }
+        }
         // Material angles carried with each device's material (it slid by its insertion
         // change; material that was outside the body had the proximal angle), then turned by
         // the proximal rotation as a start for the twist solve.

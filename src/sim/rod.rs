@@ -1200,13 +1200,12 @@ impl Rod {
                     // misses the restoring stiffness along a curved wall and steps overshoot.
                     let fc = c.force(pen);
                     add_g(g, j, &(normal * fc));
-                    // Past the ramp's midpoint (p > 0) the full k_c: the ramp's own stiffness
-                    // under-predicts how fast the force grows, and Newton steps overshoot.
-                    let kn = if pen > 0.0 {
-                        c.stiffness
-                    } else {
-                        c.stiffness_at(pen)
-                    };
+                    // The ramp's own stiffness (exact). Until 2026-12-21 the full k_c past
+                    // p = 0: with the 0.3 mm ramp that over-stiffened the nodes pressed into
+                    // its upper half (down to 1/6 of k_c at p = 0), and they left the wall
+                    // by a fixed fraction per iteration (20.5 vs 18.2 it/substep along the
+                    // navigation bench).
+                    let kn = c.stiffness_at(pen);
                     let mut hc = normal * normal.transpose() * kn;
                     if fc > 0.0 {
                         hc += c.lumen.blended_hessian(&x[j], b) * fc;
