@@ -653,9 +653,11 @@ impl Simulator {
         // Predictor, on the wall: a node the followed curve carries past the contact force's
         // onset goes back along the wall normal to the onset. From deep inside the
         // quadratic onset of the wall force Newton only halves the distance to it per
-        // iteration (nodes near the insertion started at 0.3–0.5 mm, 5–13 N).
+        // iteration (nodes near the insertion started at 0.3–0.5 mm, 5–13 N). Not with
+        // torsion: there the expert reached 0/20 held-out targets with it (`sim bench`,
+        // torsion = true, 2026-12-21; 10/20 without, as before it), not traced.
         let onset = self.cfg.contact_offset_mm - self.cfg.contact_smoothing_mm;
-        for j in self.rod.fixed..self.s.len() {
+        for j in (self.rod.fixed..self.s.len()).filter(|_| !self.cfg.torsion) {
             let r = self.contact_radius(self.s[j]);
             let q = self
                 .lumen
