@@ -468,17 +468,7 @@ impl Simulator {
         let mut params = self.params;
         params.max_iterations = 50;
         let lumen = Arc::clone(&self.lumen);
-        let contact = Contact {
-            lumen: &lumen,
-            stiffness: self.cfg.contact_stiffness_n_per_mm,
-            friction: 0.0,
-            slip_epsilon: 0.01,
-            smoothing: self.cfg.contact_smoothing_mm,
-            blend: self.cfg.wall_blend_mm,
-            self_contact: self.cfg.self_contact,
-            self_smoothing: self.cfg.self_contact_smoothing_mm,
-            offset: self.cfg.contact_offset_mm,
-        };
+        let contact = self.contact(&lumen, 0.0);
         let previous = self.twist.clone();
         let _ = self.relax(&contact, &slip_ref, &params, &previous);
         self.normal_force = self.ws.normal_force.clone();
@@ -656,15 +646,16 @@ impl Simulator {
         // iteration (nodes near the insertion started at 0.3–0.5 mm, 5–13 N). Not with
         // torsion: there the expert reached 0/20 held-out targets with it (`sim bench`,
         // torsion = true, 2026-12-21; 10/20 without, as before it), not traced.
-        let onset = self.cfg.contact_offset_mm - self.cfg.contact_smoothing_mm;
-        for j in (self.rod.fixed..self.s.len()).filter(|_| !self.cfg.torsion) {
-            let r = self.contact_radius(self.s[j]);
-            let q = self
-                .lumen
-                .query_blended(&self.rod.x[j], r, self.cfg.wall_blend_mm)
-                .contact;
-            if q.penetration > onset {
-                self.rod.x[j] -= q.normal * (q.penetration - onset);
+        let lumen = Arc::clone(&self.lumen);
+        let contact = self.contact(&lumen, self.cfg.friction);
+        if !self.cfg.torsion {
+            for j in self.rod.fixed..self.s.len() {
+                let q = contact
+                    .wall(&self.rod.x[j], self.contact_radius(self.s[j]))
+                    .contact;
+                if q.penetration > contact.onset() {
+                    self.rod.x[j] -= q.normal * (q.penetration - contact.onset());
+                }
             }
         }
         // Material angles carried with each device's material (it slid by its insertion
@@ -703,18 +694,6 @@ impl Simulator {
                 interpolate(&old_s, &old_x, s - moved[outer], p, d)
             })
             .collect();
-        let lumen = Arc::clone(&self.lumen);
-        let contact = Contact {
-            lumen: &lumen,
-            stiffness: self.cfg.contact_stiffness_n_per_mm,
-            friction: self.cfg.friction,
-            slip_epsilon: 0.01,
-            smoothing: self.cfg.contact_smoothing_mm,
-            blend: self.cfg.wall_blend_mm,
-            self_contact: self.cfg.self_contact,
-            self_smoothing: self.cfg.self_contact_smoothing_mm,
-            offset: self.cfg.contact_offset_mm,
-        };
         let params = self.params;
         let report = self
             .relax(&contact, &slip_ref, &params, &previous)
@@ -799,6 +778,22 @@ impl Simulator {
             ws,
             Some(&mut coupling),
         )
+    }
+
+    /// The wall and self-contact laws of the configuration on `lumen`, with Coulomb
+    /// coefficient `friction`.
+    fn contact<'a>(&self, lumen: &'a Lumen, friction: f64) -> Contact<'a> {
+        Contact {
+            lumen,
+            stiffness: self.cfg.contact_stiffness_n_per_mm,
+            friction,
+            slip_epsilon: 0.01,
+            smoothing: self.cfg.contact_smoothing_mm,
+            blend: self.cfg.wall_blend_mm,
+            self_contact: self.cfg.self_contact,
+            self_smoothing: self.cfg.self_contact_smoothing_mm,
+            offset: self.cfg.contact_offset_mm,
+        }
     }
 
     /// Node arc coordinates for the current inserted lengths (ascending, ghost first).
