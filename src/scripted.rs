@@ -65,9 +65,12 @@ pub struct ScriptedParams {
     /// (`examples/generated_expert.rs -- 5 0 2` and `-- 5 5 2`) 394 / 400 either way. On by
     /// default since 2026-12-21, with the contact configuration of that day (which without
     /// it reaches only the 10 RICA targets of `mtnav sim bench`; the shipped demos, models
-    /// and training runs were redone with both). Not used with `torsion = true`, where it lost LICA targets
-    /// (0 / 10 against 10 / 10 unperturbed): the twisting tip coming out of the catheter
-    /// slides on past it.
+    /// and training runs were redone with both). With `torsion = true` too since 2026-12-21
+    /// (nineteenth session): with the contact configuration of that day the torsion model's
+    /// navigation bench reaches 20 / 20 with it, 10 / 20 without (every LICA target lost;
+    /// traced on lica:test:0: the catheter, engaged in the LCCA, backed out with the
+    /// retracting wire); with the
+    /// configuration of 2026-12-20 it had lost LICA targets there (0 / 10 against 10 / 10).
     pub hold_engaged_catheter: bool,
 }
 
@@ -372,7 +375,6 @@ impl ScriptedController {
         // wrong branch below it (the catheter in the CCA, the wire in the ECA), where its tip
         // would aim the wire there again.
         let cath_engaged = p.hold_engaged_catheter
-            && !sim.config().torsion
             && self.route.contains(&cath_pos.branch)
             && !anatomy.is_within(tip_pos.branch, cath_pos.branch)
             && cath_path + p.backoff_mm < path;

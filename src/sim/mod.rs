@@ -645,7 +645,9 @@ impl Simulator {
         // quadratic onset of the wall force Newton only halves the distance to it per
         // iteration (nodes near the insertion started at 0.3–0.5 mm, 5–13 N). Not with
         // torsion: there the expert reached 0/20 held-out targets with it (`sim bench`,
-        // torsion = true, 2026-12-21; 10/20 without, as before it), not traced.
+        // torsion = true, 2026-12-21; 10/20 without, as before it) and, once the expert
+        // held an engaged catheter with torsion too, 10/20 (every RICA target lost) against
+        // 20/20 without it; why is not traced.
         let lumen = Arc::clone(&self.lumen);
         let contact = self.contact(&lumen, self.cfg.friction);
         if !self.cfg.torsion {
