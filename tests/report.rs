@@ -411,3 +411,26 @@ fn the_safety_table_gives_tip_and_wall_forces_per_configuration() {
         "{md}"
     );
 }
+
+#[test]
+fn a_run_kept_without_its_checkpoint_takes_its_progress_from_train_csv() {
+    // The small files of a finished run (as committed under docs/) have no checkpoint.json:
+    // the trained steps and wall time are those of train.csv's last row, not "unknown".
+    let runs = tmp_dir("no-checkpoint");
+    copy_dir(Path::new(FIXTURE), &runs);
+    let run = runs.join("dense-dual-seed0");
+    let with = load_run(&run).unwrap();
+    std::fs::remove_file(run.join("checkpoint.json")).unwrap();
+    let without = load_run(&run).unwrap();
+    let text = std::fs::read_to_string(run.join("train.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let last: Vec<&str> = text.lines().last().unwrap().split(',').collect();
+    let col = |name: &str| last[header.iter().position(|h| *h == name).unwrap()];
+    assert_eq!(without.trained_steps, Some(col("step").parse().unwrap()));
+    assert_eq!(without.wall_s, Some(col("wall_s").parse().unwrap()));
+    assert!(with.trained_steps.is_some());
+    // Neither file: unknown, as before.
+    std::fs::remove_file(run.join("train.csv")).unwrap();
+    assert_eq!(load_run(&run).unwrap().trained_steps, None);
+    let _ = std::fs::remove_dir_all(&runs);
+}

@@ -81,9 +81,10 @@ pub struct Run {
     pub total_steps: u64,
     /// The run's `[anatomies]` (training / held-out sets), if any.
     pub anatomy_sets: Option<crate::train::AnatomiesConfig>,
-    /// Exploration steps of the last checkpoint (`None` without a readable checkpoint.json).
+    /// Exploration steps of the last checkpoint (without a readable checkpoint.json: of
+    /// train.csv's last row; `None` without either).
     pub trained_steps: Option<u64>,
-    /// Training wall time at the last checkpoint (s).
+    /// Training wall time at the last checkpoint (s; the same fallback).
     pub wall_s: Option<f64>,
     pub evals: Vec<EvalPoint>,
     /// Index of the best evaluation in `evals` (the paper's selection, on the held-out targets).
@@ -191,7 +192,7 @@ pub fn load_run(dir: &Path) -> Result<Run, ReportError> {
             other => super::error::one_line(&other.to_string()),
         },
     })?;
-    let ckpt = read_checkpoint(dir);
+    let progress = read_progress(dir);
     let evals = read_evals(&dir.join(rundir::EVAL_CSV))?;
     let best = best_index(&evals);
     let selected = selected_index(&evals);
@@ -223,8 +224,8 @@ pub fn load_run(dir: &Path) -> Result<Run, ReportError> {
         bc_weight: cfg.sac.bc_weight,
         total_steps: cfg.sac.total_steps,
         anatomy_sets: cfg.anatomies.clone(),
-        trained_steps: ckpt.as_ref().map(|c| c.step),
-        wall_s: ckpt.as_ref().map(|c| c.wall_s),
+        trained_steps: progress.map(|p| p.0),
+        wall_s: progress.map(|p| p.1),
         evals,
         best,
         selected,
@@ -233,9 +234,19 @@ pub fn load_run(dir: &Path) -> Result<Run, ReportError> {
     })
 }
 
-fn read_checkpoint(dir: &Path) -> Option<CheckpointState> {
-    let text = std::fs::read_to_string(dir.join(rundir::CHECKPOINT_JSON)).ok()?;
-    serde_json::from_str(&text).ok()
+/// Exploration steps and training wall time (s) of the last checkpoint, or, for a run
+/// directory kept without its checkpoint.json (e.g. the small files of a finished run), of
+/// the last row of train.csv.
+fn read_progress(dir: &Path) -> Option<(u64, f64)> {
+    let ckpt = std::fs::read_to_string(dir.join(rundir::CHECKPOINT_JSON))
+        .ok()
+        .and_then(|text| serde_json::from_str::<CheckpointState>(&text).ok());
+    if let Some(c) = ckpt {
+        return Some((c.step, c.wall_s));
+    }
+    let csv = Csv::read(&dir.join(rundir::TRAIN_CSV), &["step", "wall_s"]).ok()?;
+    let last = csv.rows().last()?;
+    Some((last.get("step").ok()?, last.f64("wall_s").ok()?))
 }
 
 /// `eval.csv` → evaluations; an error if there is none.
