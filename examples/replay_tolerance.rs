@@ -7,8 +7,8 @@
 //!   tolerance's path.
 //!
 //! `cargo run --release --example replay_tolerance -- [lica|rica] [TEST_INDEX]
-//! [STEP_TOLERANCE_MM] [EPS]` (defaults lica, 0, the shipped `step_tolerance_mm`, 1e-9)
-use std::path::Path;
+//! [STEP_TOLERANCE_MM] [EPS] [--configs DIR]` (defaults lica, 0, the shipped
+//! `step_tolerance_mm`, 1e-9, `configs`: a copy of `configs/` with other simulator settings)
 use std::sync::Arc;
 
 use mtnav::anatomy::{Anatomy, Split, Vec3};
@@ -85,20 +85,29 @@ fn every_10th(d: &[f64]) -> String {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().collect();
+    let mut args: Vec<String> = std::env::args().collect();
+    let configs = match args.iter().position(|a| a == "--configs") {
+        Some(i) if i + 1 < args.len() => {
+            let dir = args.remove(i + 1);
+            args.remove(i);
+            std::path::PathBuf::from(dir)
+        }
+        Some(_) => return Err("--configs needs a directory".into()),
+        None => "configs".into(),
+    };
     let region = args.get(1).map_or("lica", String::as_str);
     let index: usize = args.get(2).map_or(Ok(0), |s| s.parse())?;
-    let mut cfg = SimConfig::load(Path::new("configs/sim.toml"))?;
+    let mut cfg = SimConfig::load(&configs.join("sim.toml"))?;
     if let Some(t) = args.get(3) {
         cfg.step_tolerance_mm = t.parse()?;
     }
     let eps: f64 = args.get(4).map_or(Ok(1e-9), |s| s.parse())?;
-    let anatomy = Anatomy::load(Path::new("configs/anatomy/kcl-mt.toml"))?;
+    let anatomy = Anatomy::load(&configs.join("anatomy/kcl-mt.toml"))?;
     let bench = Bench {
         lumen: Arc::new(Lumen::new(&anatomy)),
         devices: (
-            DeviceConfig::load(Path::new("configs/devices/guidewire.toml"))?,
-            DeviceConfig::load(Path::new("configs/devices/catheter.toml"))?,
+            DeviceConfig::load(&configs.join("devices/guidewire.toml"))?,
+            DeviceConfig::load(&configs.join("devices/catheter.toml"))?,
         ),
         anatomy,
     };
