@@ -69,8 +69,8 @@ pub struct ScriptedParams {
     /// (nineteenth session): with the contact configuration of that day the torsion model's
     /// navigation bench reaches 20 / 20 with it, 10 / 20 without (every LICA target lost;
     /// traced on lica:test:0: the catheter, engaged in the LCCA, backed out with the
-    /// retracting wire); with the
-    /// configuration of 2026-12-20 it had lost LICA targets there (0 / 10 against 10 / 10).
+    /// retracting wire); with the configuration of 2026-12-20 it had lost LICA targets
+    /// there (0 / 10 against 10 / 10).
     pub hold_engaged_catheter: bool,
 }
 
