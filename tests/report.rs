@@ -434,3 +434,61 @@ fn a_run_kept_without_its_checkpoint_takes_its_progress_from_train_csv() {
     assert_eq!(load_run(&run).unwrap().trained_steps, None);
     let _ = std::fs::remove_dir_all(&runs);
 }
+
+/// "Where the failed episodes end": per configuration the failed episodes of the best
+/// evaluation counted by the branch of the final guidewire tip. Over the fixture the counts
+/// agree with `eval_targets.csv` (another file written by the same evaluation); a run whose
+/// failed episode ends on a known centreline point is named by that branch.
+#[test]
+fn the_failed_episodes_are_counted_by_the_branch_where_the_guidewire_ended() {
+    use mtnav::report::endpoints::{self, BranchNamer, FailureEnds};
+    let out = tmp_dir("ends");
+    report::write(&options(Path::new(FIXTURE), &out)).unwrap();
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("## Where the failed episodes end"), "{md}");
+    let single = load_run(&Path::new(FIXTURE).join("dense-single-seed0")).unwrap();
+    let failed = single.best_episodes.iter().filter(|e| !e.success).count();
+    let row = md
+        .lines()
+        .find(|l| l.starts_with("| dense, single tracking | 1 |"))
+        .unwrap_or_else(|| panic!("no single-tracking row:\n{md}"));
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    assert_eq!(cells[3], single.best_episodes.len().to_string(), "{row}");
+    assert_eq!(cells[4], failed.to_string(), "{row}");
+
+    // One failed episode ending on the 30th point of the anatomy's 4th branch.
+    let anatomy = mtnav::anatomy::Anatomy::load(Path::new("configs/anatomy/kcl-mt.toml")).unwrap();
+    let b = &anatomy.branches[3];
+    let p = b.points[b.points.len().min(30) - 1];
+    let dir = tmp_dir("ends-known");
+    let file = dir.join("eval-000000100.csv");
+    let start = anatomy.branches[0].points[0];
+    let row = |ep: u32, t: &str, ok: u8, s: f64, x: &mtnav::anatomy::Vec3| {
+        format!(
+            "{ep},{t},{ok},{s},{},{},{},{},{},{},0,0,0,0\n",
+            x.x, x.y, x.z, start.x, start.y, start.z
+        )
+    };
+    let text = format!(
+        "episode,target,success,t_s,gw_x,gw_y,gw_z,cath_x,cath_y,cath_z,gw_xp,gw_zp,cath_xp,cath_zp\n{}{}{}",
+        row(0, "lica:test:0", 0, 0.0, &start),
+        row(0, "lica:test:0", 0, 0.1, &p),
+        row(1, "rica:test:0", 1, 0.0, &start),
+    );
+    std::fs::write(&file, text).unwrap();
+    let ends = endpoints::read(&file).unwrap();
+    assert_eq!(ends.len(), 2);
+    let mut namer = BranchNamer::new(&anatomy);
+    let mut tally = FailureEnds::default();
+    for e in &ends {
+        let (gw, _) = namer.name(&dir, e).unwrap();
+        tally.add(e, &gw);
+    }
+    assert_eq!(
+        tally.lines(),
+        vec![
+            format!("lica: 1 of 1 failed — {} 1", b.name),
+            "rica: 0 of 1 failed".to_string()
+        ]
+    );
+}

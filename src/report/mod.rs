@@ -4,11 +4,13 @@
 //!
 //! Read in this order: [`stats`] (t distribution, CI, paired t-test), [`csv`] and [`runs`]
 //! (reading run directories), [`paper`] (the paper's numbers), [`tables`] (aggregation and
-//! comparisons), [`curves`] and [`trajectories`] (figures), [`reeval`] (the pipeline's
-//! re-evaluation file); [`write`] assembles everything.
+//! comparisons), [`curves`] and [`trajectories`] (figures), [`endpoints`] (where failed
+//! episodes end), [`reeval`] (the pipeline's re-evaluation file); [`write`] assembles
+//! everything.
 
 pub mod csv;
 pub mod curves;
+pub mod endpoints;
 mod error;
 pub mod paper;
 pub mod reeval;
@@ -25,6 +27,7 @@ pub use runs::{Run, Skipped, load_run, scan};
 
 use crate::env::{EnvConfig, MtEnv, TargetRef, Tracking};
 use crate::train::RewardKind;
+use endpoints::FailureEnds;
 use tables::{Group, TABLE1, TABLE2, compare, label, markdown_comparison, markdown_table};
 
 /// Written by `mtnav pipeline` into its runs directory: `{"quick": true, ...}` labels the
@@ -160,12 +163,17 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
         figures.push(p);
     }
 
-    // Fig. 3: trajectories.
+    // Fig. 3: trajectories; and where the failed episodes end.
     let mut fig3: Vec<(String, PathBuf)> = Vec::new();
+    let mut ends: Vec<(String, usize, FailureEnds)> = Vec::new();
     match EnvConfig::load(&opts.env_config).and_then(MtEnv::from_config) {
-        Err(e) => notes.push(format!("Fig. 3 not drawn: {e}")),
+        Err(e) => {
+            notes.push(format!("Fig. 3 not drawn: {e}"));
+            notes.push(format!("Where failed episodes end not given: {e}"));
+        }
         Ok(mut env) => {
             let anatomy = env.anatomy().clone();
+            ends = failure_ends(&runs, &anatomy, &mut notes)?;
             let t = &opts.target;
             match trajectories::demonstrator(&mut env, t) {
                 Ok(tips) => {
@@ -231,7 +239,7 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
     }
 
     let md = markdown(
-        opts, quick, &runs, &skipped, &t1, &t2, &figures, &fig3, &notes,
+        opts, quick, &runs, &skipped, &t1, &t2, &figures, &fig3, &ends, &notes,
     );
     let report = opts.out_dir.join("report.md");
     crate::atomic::write(&report, md.as_bytes()).map_err(error::io(&report, "cannot write"))?;
@@ -242,6 +250,51 @@ pub fn write(opts: &ReportOptions) -> Result<ReportOutcome, ReportError> {
         skipped,
         notes,
     })
+}
+
+/// Per configuration that ran (sorted as the Safety table): a label, the runs whose best
+/// evaluation has tip trajectories, and their failed episodes by final guidewire branch. Runs
+/// without that file get a note (trajectories are off or the file was not kept).
+fn failure_ends(
+    runs: &[Run],
+    anatomy: &crate::anatomy::Anatomy,
+    notes: &mut Vec<String>,
+) -> Result<Vec<(String, usize, FailureEnds)>, ReportError> {
+    let mut namer = endpoints::BranchNamer::new(anatomy);
+    let mut out = Vec::new();
+    for key in ran_configurations(runs) {
+        let mut tally = FailureEnds::default();
+        let mut with = 0;
+        for r in runs.iter().filter(|r| (r.reward, r.tracking) == key) {
+            let path = crate::train::rundir::trajectory_path(&r.dir, r.best_eval().step);
+            if !path.is_file() {
+                notes.push(format!(
+                    "{}: no tip trajectories of the best evaluation ({}), not in \"Where the failed episodes end\"",
+                    r.name,
+                    path.display()
+                ));
+                continue;
+            }
+            for e in endpoints::read(&path)? {
+                let (gw, _) = namer.name(&r.dir, &e)?;
+                tally.add(&e, &gw);
+            }
+            with += 1;
+        }
+        if with > 0 {
+            out.push((tables::config_label(key), with, tally));
+        }
+    }
+    Ok(out)
+}
+
+/// Every configuration among `runs`, sorted by name.
+fn ran_configurations(runs: &[Run]) -> Vec<(RewardKind, Tracking)> {
+    let mut ran: Vec<(RewardKind, Tracking)> =
+        runs.iter().map(|r| (r.reward, r.tracking)).collect();
+    ran.sort_by_key(|k| (k.0.to_string(), k.1.to_string()));
+    ran.dedup();
+    ran
 }
 
 fn rel(p: &Path) -> String {
@@ -259,6 +312,7 @@ fn markdown(
     t2: &[Group],
     figures: &[PathBuf],
     fig3: &[(String, PathBuf)],
+    ends: &[(String, usize, FailureEnds)],
     notes: &[String],
 ) -> String {
     let mut s = String::from("# mtnav report\n\n");
@@ -346,10 +400,7 @@ fn markdown(
     );
 
     // Every configuration that ran (sorted by name); those outside the paper's tables.
-    let mut ran: Vec<(RewardKind, Tracking)> =
-        runs.iter().map(|r| (r.reward, r.tracking)).collect();
-    ran.sort_by_key(|k| (k.0.to_string(), k.1.to_string()));
-    ran.dedup();
+    let ran = ran_configurations(runs);
     let known: Vec<(RewardKind, Tracking)> = TABLE1.iter().chain(&TABLE2).copied().collect();
     let others: Vec<Group> = ran
         .iter()
@@ -372,6 +423,28 @@ fn markdown(
          spacing); whole-wall force: the load along both devices. For scale: 0.15 N mean tip force and a 1.5 N \
          vessel-rupture figure are reported by the paper's 2026 follow-up (TD-MPC2 vs SAC).\n\n",
     );
+
+    if !ends.is_empty() {
+        s.push_str("## Where the failed episodes end\n\n");
+        s.push_str(
+            "At each run's best evaluation (the episodes of the tables above), pooled over a \
+             configuration's seeds: the vessel branch holding the final guidewire tip of every \
+             failed episode, per side, from the runs' tip trajectories. The paper reports that \
+             its IRL agent's failures end in the left vertebral artery.\n\n\
+             | Configuration | Runs | Episodes | Failed | Final guidewire branch of the failed episodes |\n\
+             |---|---|---|---|---|\n",
+        );
+        for (label, n, t) in ends {
+            let episodes: usize = t.episodes.values().sum();
+            let _ = writeln!(
+                s,
+                "| {label} | {n} | {episodes} | {} | {} |",
+                t.failures(),
+                t.lines().join("; ")
+            );
+        }
+        s.push('\n');
+    }
 
     let sets: Vec<&Run> = runs
         .iter()

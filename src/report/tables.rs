@@ -247,6 +247,11 @@ pub fn markdown_table(groups: &[Group], table2: bool) -> String {
 /// Wall forces at the best evaluations of each configuration: the mean of the episodes'
 /// mean tip force, the largest tip force and the largest whole-wall force (N), over the
 /// episodes that recorded them (runs older than these columns are counted apart).
+/// A configuration as the tables outside the paper's name it: `dense, dual tracking`.
+pub fn config_label(key: ConfigKey) -> String {
+    format!("{}, {} tracking", key.0, key.1)
+}
+
 pub fn markdown_forces(groups: &[Group]) -> String {
     let mut s = String::from(
         "| Configuration | Episodes | Mean tip force (N) | Max tip force (N) | Max whole-wall force (N) |\n\
@@ -255,7 +260,7 @@ pub fn markdown_forces(groups: &[Group]) -> String {
     for g in groups.iter().filter(|g| !g.runs.is_empty()) {
         let eps: Vec<&Episode> = g.runs.iter().flat_map(|r| &r.best_episodes).collect();
         let f: Vec<_> = eps.iter().filter_map(|e| e.forces).collect();
-        let name = format!("{}, {} tracking", g.key.0, g.key.1);
+        let name = config_label(g.key);
         if f.is_empty() {
             s.push_str(&format!("| {name} | {} | not recorded | | |\n", eps.len()));
             continue;
