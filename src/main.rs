@@ -112,7 +112,8 @@ enum Command {
         #[arg(long)]
         run_dir: Option<PathBuf>,
         /// The paper's SAC: learn from own exploration only (sets `[expert] episodes = 0` and
-        /// `sac.bc_weight = 0`; the shipped config learns from the scripted expert too).
+        /// `sac.bc_weight = 0`; the shipped config learns from the scripted expert too) at
+        /// stEVE's update-to-data ratio (`sac.update_to_data = 0.05`: 1 update per 20 steps).
         #[arg(long)]
         paper_sac: bool,
         /// Continue the run in --run-dir from its last checkpoint.
@@ -217,6 +218,10 @@ enum Command {
         /// Training config (TOML).
         #[arg(long, default_value = "configs/train.toml")]
         config: PathBuf,
+        /// Every run with the paper's SAC protocol, as `mtnav train --paper-sac` (no
+        /// scripted-expert replay or behaviour cloning; stEVE's 1 update per 20 steps).
+        #[arg(long)]
+        paper_sac: bool,
         /// Environment config (TOML).
         #[arg(long, default_value = DEFAULT_ENV)]
         env: PathBuf,
@@ -615,6 +620,7 @@ fn main() -> ExitCode {
             seeds,
             steps,
             config,
+            paper_sac,
             env,
             demos,
             eval_episodes,
@@ -644,6 +650,7 @@ fn main() -> ExitCode {
                     seeds: &seeds,
                     steps,
                     config: &config,
+                    paper_sac,
                     env: &env,
                     demos: &demos,
                     eval_episodes,

@@ -54,6 +54,8 @@ pub struct PipelineArgs<'a> {
     pub seeds: &'a [u64],
     pub steps: Option<u64>,
     pub config: &'a Path,
+    /// Every run with the paper's SAC protocol ([`TrainConfig::use_paper_sac`]).
+    pub paper_sac: bool,
     pub env: &'a Path,
     pub demos: &'a Path,
     pub eval_episodes: Option<usize>,
@@ -155,6 +157,9 @@ pub fn run(a: &PipelineArgs) -> anyhow::Result<()> {
     if a.quick {
         quick_config(&mut cfg);
     }
+    if a.paper_sac {
+        cfg.use_paper_sac();
+    }
     if let Some(s) = a.steps {
         cfg.sac.total_steps = s;
     }
@@ -162,7 +167,7 @@ pub fn run(a: &PipelineArgs) -> anyhow::Result<()> {
         cfg.workers = w;
     }
     cfg.validate(a.config)
-        .context("(with the pipeline's --quick/--steps/--workers applied)")?;
+        .context("(with the pipeline's --quick/--paper-sac/--steps/--workers applied)")?;
     let slurm_cfg = match a.executor {
         Executor::Slurm => Some(slurm_options(a)?),
         Executor::Local => None,

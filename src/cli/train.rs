@@ -86,8 +86,7 @@ pub fn train(a: &TrainArgs) -> anyhow::Result<()> {
             cfg.workers = w;
         }
         if a.paper_sac {
-            cfg.expert.episodes = 0;
-            cfg.sac.bc_weight = 0.0;
+            cfg.use_paper_sac();
         }
         if a.anatomies.is_some() || a.heldout.is_some() {
             let set = cfg.anatomies.get_or_insert_with(|| AnatomiesConfig {

@@ -126,7 +126,7 @@ pub fn run(base: &SacConfig) -> NnBench {
         ..mlp.clone()
     };
     let steve_utd = SacConfig {
-        update_to_data: 0.05,
+        update_to_data: super::STEVE_UPDATE_TO_DATA,
         ..train_cfg.clone()
     };
     let train_steps_per_second_utd_0_05 = train_steps_per_second(&steve_utd, 20_000);

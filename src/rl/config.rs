@@ -19,6 +19,10 @@ pub enum EmbedderKind {
     Lstm,
 }
 
+/// Gradient updates per exploration step in stEVE's SAC trainer (the paper's code base,
+/// Karstensen et al. 2023): one update per 20 exploration steps.
+pub const STEVE_UPDATE_TO_DATA: f64 = 0.05;
+
 /// SAC hyperparameters. Defaults = the Pendulum-v1 verification setting (rl-baselines3-zoo's
 /// SAC Pendulum-v1 values: lr 1e-3, batch 256, γ 0.99, τ 0.005, auto entropy, [256, 256]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -16,7 +16,7 @@ pub mod replay;
 pub mod sac;
 pub mod train;
 
-pub use config::{EmbedderKind, SacConfig};
+pub use config::{EmbedderKind, STEVE_UPDATE_TO_DATA, SacConfig};
 pub use embedder::Embedder;
 pub use env::{Env, Step};
 pub use error::RlError;

@@ -178,6 +178,14 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The paper's SAC protocol (`--paper-sac`): learning from its own exploration only (no
+    /// scripted-expert replay, no behaviour cloning) at stEVE's update-to-data ratio.
+    pub fn use_paper_sac(&mut self) {
+        self.expert.episodes = 0;
+        self.sac.bc_weight = 0.0;
+        self.sac.update_to_data = crate::rl::STEVE_UPDATE_TO_DATA;
+    }
+
     /// Reads a train TOML and resolves `env` and `irl_models` against its directory.
     pub fn load(path: &Path) -> Result<Self, TrainError> {
         let text = std::fs::read_to_string(path).map_err(super::error::io(path, "cannot read"))?;
@@ -255,5 +263,25 @@ impl TrainConfig {
     /// The TOML text of this config (the run directory's `config.toml`).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_else(|e| format!("# cannot serialise the config: {e}\n"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `--paper-sac` on the shipped config: no expert, no behaviour cloning, stEVE's 1 update
+    /// per 20 steps, and the result is still a valid config.
+    #[test]
+    fn the_paper_protocol_turns_off_the_expert_at_steves_update_ratio() {
+        let path = Path::new("configs/train.toml");
+        let mut cfg = TrainConfig::load(path).unwrap();
+        assert!(cfg.expert.episodes > 0 && cfg.sac.bc_weight > 0.0);
+        assert_eq!(cfg.sac.update_to_data, 1.0);
+        cfg.use_paper_sac();
+        assert_eq!(cfg.expert.episodes, 0);
+        assert_eq!(cfg.sac.bc_weight, 0.0);
+        assert_eq!(cfg.sac.update_to_data, 0.05);
+        cfg.validate(path).unwrap();
     }
 }
