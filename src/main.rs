@@ -158,6 +158,10 @@ enum Command {
         /// Plot the guidewire and catheter tip trajectories to the first held-out target.
         #[arg(long, value_name = "FILE")]
         plot: Option<PathBuf>,
+        /// Write every episode's guidewire and catheter tip positions per step to FILE (CSV,
+        /// the format of a training run's `trajectories/eval-STEP.csv`).
+        #[arg(long, value_name = "FILE")]
+        trajectories: Option<PathBuf>,
         /// Print the episodes and metrics as JSON.
         #[arg(long)]
         json: bool,
@@ -581,6 +585,7 @@ fn main() -> ExitCode {
             env,
             threads,
             plot,
+            trajectories,
             json,
             anatomies,
             stochastic,
@@ -592,6 +597,7 @@ fn main() -> ExitCode {
             env: &env,
             threads,
             plot: plot.as_deref(),
+            trajectories: trajectories.as_deref(),
             json,
             acting: if stochastic {
                 mtnav::train::Acting::Sampled { seed }

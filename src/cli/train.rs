@@ -218,6 +218,8 @@ pub struct EvalArgs<'a> {
     pub env: &'a Path,
     pub threads: usize,
     pub plot: Option<&'a Path>,
+    /// Every episode's tip positions per step, as a run's `trajectories/eval-STEP.csv`.
+    pub trajectories: Option<&'a Path>,
     pub json: bool,
     /// The paper's deterministic actions, or sampled ones (`--stochastic`).
     pub acting: Acting,
@@ -270,9 +272,14 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         std::slice::from_ref(&env),
         a.episodes.unwrap_or(100),
         a.threads,
-        a.plot.is_some(),
+        a.plot.is_some() || a.trajectories.is_some(),
         a.acting,
     )?;
+    if let Some(path) = a.trajectories {
+        let hz = env.sim().config().control_hz;
+        mtnav::train::rundir::write_trajectories(path, &s, &[env.anatomy().clone()], hz)
+            .with_context(|| format!("--trajectories {}", path.display()))?;
+    }
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&s)?)?;
     } else {
@@ -378,7 +385,20 @@ fn eval_set(
         .map(|e| mtnav::train::eval_targets(e).len())
         .collect();
     let episodes = a.episodes.unwrap_or(per_anatomy.iter().sum());
-    let s = evaluate_set_acting(policy, &envs, episodes, a.threads, false, a.acting)?;
+    let s = evaluate_set_acting(
+        policy,
+        &envs,
+        episodes,
+        a.threads,
+        a.trajectories.is_some(),
+        a.acting,
+    )?;
+    if let Some(path) = a.trajectories {
+        let hz = base.sim().config().control_hz;
+        let anatomies: Vec<_> = envs.iter().map(|e| e.anatomy().clone()).collect();
+        mtnav::train::rundir::write_trajectories(path, &s, &anatomies, hz)
+            .with_context(|| format!("--trajectories {}", path.display()))?;
+    }
     let by_anatomy = mtnav::train::eval::group_summaries(&s.episodes, |e| Some(e.anatomy.clone()));
     let by_type = mtnav::train::eval::group_summaries(&s.episodes, |e| {
         Some(anatomies::type_label(&e.anatomy))
