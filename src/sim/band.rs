@@ -218,6 +218,14 @@ impl BandMatrix {
     /// Solves L Lᵀ x = b in place after [`cholesky`](Self::cholesky): forward substitution by
     /// rows (dot products), back substitution by columns of Lᵀ = rows of L (axpy).
     pub fn solve_in_place(&self, b: &mut [f64]) {
+        self.solve_in_place_from(b, 0);
+    }
+
+    /// [`Self::solve_in_place`] for a right-hand side that is zero before index `first`: the
+    /// forward pass starts there (L⁻¹b is zero before it too), every other row does the same
+    /// arithmetic, so the result is the same. For the self-contact columns of the Newton
+    /// step, four nodes each (`rod::newton_step`).
+    pub fn solve_in_place_from(&self, b: &mut [f64], first: usize) {
         let (n, bw) = (self.n, self.bw);
         let w = bw + 1;
         let data = &self.data[..n * w];
@@ -226,13 +234,14 @@ impl BandMatrix {
         // Rows past the bandwidth run fixed-size kernels (bw = 8), the first rows the general
         // loop.
         let head = if bw == 8 { n.min(8) } else { n };
-        for i in 0..head {
+        debug_assert!(b[..first.min(n)].iter().all(|&v| v == 0.0));
+        for i in first.min(head)..head {
             let row = &data[i * w..(i + 1) * w];
             let k0 = i.saturating_sub(bw);
             let o0 = k0 + bw - i;
             b[i] = (b[i] - dot(&row[o0..bw], &b[k0..i])) * inv[i];
         }
-        for i in head..n {
+        for i in head.max(first)..n {
             let r: &[f64; 9] = data[i * 9..i * 9 + 9].try_into().unwrap();
             let x: &[f64; 8] = b[i - 8..i].try_into().unwrap();
             b[i] = (b[i] - dot8(r, x)) * inv[i];
@@ -329,6 +338,38 @@ mod tests {
         check(40, 3);
         check(40, 8); // the rod's bandwidth (specialised path)
         check(5, 8); // fewer rows than the bandwidth
+    }
+
+    /// A right-hand side zero before `first`: the shortened forward pass gives the full one's
+    /// result bit for bit (general rows, kernel rows, and past the end).
+    #[test]
+    fn solving_from_the_first_non_zero_is_the_full_solve() {
+        for (n, bw) in [(40, 8), (5, 8), (40, 3)] {
+            let mut m = BandMatrix::new(n, bw);
+            for i in 0..n {
+                m.add(i, i, 10.0 + i as f64 * 0.1);
+                for k in 1..=bw.min(i) {
+                    m.add(i, i - k, 1.0 / (k as f64 + 1.0) - 0.02 * (i as f64).cos());
+                }
+            }
+            assert!(m.cholesky());
+            for first in [0, 3, 8, 9, 25, n] {
+                let b: Vec<f64> = (0..n)
+                    .map(|i| {
+                        if i < first {
+                            0.0
+                        } else {
+                            (i as f64 * 0.37).sin() - 0.2
+                        }
+                    })
+                    .collect();
+                let (mut full, mut from) = (b.clone(), b.clone());
+                m.solve_in_place(&mut full);
+                m.solve_in_place_from(&mut from, first);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&full), bits(&from), "n={n} bw={bw} first={first}");
+            }
+        }
     }
 
     #[test]

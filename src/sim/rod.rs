@@ -482,7 +482,7 @@ fn newton_step(ws: &mut Workspace) {
     let mut w = vec![0.0; dof * m];
     for c in 0..m {
         let col = &mut w[c * dof..(c + 1) * dof];
-        if c < ms {
+        let first = if c < ms {
             for (o, u) in &ws.self_rows[c] {
                 if let Some(o) = *o {
                     col[o] += u.x;
@@ -490,10 +490,14 @@ fn newton_step(ws: &mut Workspace) {
                     col[o + 2] += u.z;
                 }
             }
+            // A pair's column is zero before its first free node.
+            let first = ws.self_rows[c].iter().filter_map(|(o, _)| *o).min();
+            first.unwrap_or(dof)
         } else {
             col.copy_from_slice(dense(c - ms));
-        }
-        ws.factor.solve_in_place(col);
+            0
+        };
+        ws.factor.solve_in_place_from(col, first);
     }
     let k = nalgebra::DMatrix::from_fn(m, m, |r, c| {
         let e_inv = match (r < ms, c < ms) {
