@@ -275,11 +275,7 @@ pub fn eval(a: &EvalArgs) -> anyhow::Result<()> {
         a.plot.is_some() || a.trajectories.is_some(),
         a.acting,
     )?;
-    if let Some(path) = a.trajectories {
-        let hz = env.sim().config().control_hz;
-        mtnav::train::rundir::write_trajectories(path, &s, &[env.anatomy().clone()], hz)
-            .with_context(|| format!("--trajectories {}", path.display()))?;
-    }
+    write_trajectories(a.trajectories, &s, std::slice::from_ref(&env))?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&s)?)?;
     } else {
@@ -362,6 +358,22 @@ impl Drop for TempDir {
     }
 }
 
+/// `--trajectories FILE`: the evaluation's tip paths over `envs`' anatomies, as the trainer
+/// writes `trajectories/eval-STEP.csv`.
+fn write_trajectories(
+    path: Option<&Path>,
+    s: &mtnav::train::EvalSummary,
+    envs: &[MtEnv],
+) -> anyhow::Result<()> {
+    let (Some(path), Some(first)) = (path, envs.first()) else {
+        return Ok(());
+    };
+    let hz = first.sim().config().control_hz;
+    let anatomies: Vec<_> = envs.iter().map(|e| e.anatomy().clone()).collect();
+    mtnav::train::rundir::write_trajectories(path, s, &anatomies, hz)
+        .with_context(|| format!("--trajectories {}", path.display()))
+}
+
 /// `mtnav eval --anatomies SPEC`: the policy over a set of anatomies, per anatomy and per
 /// arch type.
 fn eval_set(
@@ -393,12 +405,7 @@ fn eval_set(
         a.trajectories.is_some(),
         a.acting,
     )?;
-    if let Some(path) = a.trajectories {
-        let hz = base.sim().config().control_hz;
-        let anatomies: Vec<_> = envs.iter().map(|e| e.anatomy().clone()).collect();
-        mtnav::train::rundir::write_trajectories(path, &s, &anatomies, hz)
-            .with_context(|| format!("--trajectories {}", path.display()))?;
-    }
+    write_trajectories(a.trajectories, &s, &envs)?;
     let by_anatomy = mtnav::train::eval::group_summaries(&s.episodes, |e| Some(e.anatomy.clone()));
     let by_type = mtnav::train::eval::group_summaries(&s.episodes, |e| {
         Some(anatomies::type_label(&e.anatomy))

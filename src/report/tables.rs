@@ -244,14 +244,14 @@ pub fn markdown_table(groups: &[Group], table2: bool) -> String {
     s
 }
 
-/// Wall forces at the best evaluations of each configuration: the mean of the episodes'
-/// mean tip force, the largest tip force and the largest whole-wall force (N), over the
-/// episodes that recorded them (runs older than these columns are counted apart).
 /// A configuration as the tables outside the paper's name it: `dense, dual tracking`.
 pub fn config_label(key: ConfigKey) -> String {
     format!("{}, {} tracking", key.0, key.1)
 }
 
+/// Wall forces at the best evaluations of each configuration: the mean of the episodes'
+/// mean tip force, the largest tip force and the largest whole-wall force (N), over the
+/// episodes that recorded them (runs older than these columns are counted apart).
 pub fn markdown_forces(groups: &[Group]) -> String {
     let mut s = String::from(
         "| Configuration | Episodes | Mean tip force (N) | Max tip force (N) | Max whole-wall force (N) |\n\

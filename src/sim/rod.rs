@@ -482,17 +482,18 @@ fn newton_step(ws: &mut Workspace) {
     let mut w = vec![0.0; dof * m];
     for c in 0..m {
         let col = &mut w[c * dof..(c + 1) * dof];
+        // A pair's column is zero before its first free node.
         let first = if c < ms {
+            let mut first = dof;
             for (o, u) in &ws.self_rows[c] {
                 if let Some(o) = *o {
                     col[o] += u.x;
                     col[o + 1] += u.y;
                     col[o + 2] += u.z;
+                    first = first.min(o);
                 }
             }
-            // A pair's column is zero before its first free node.
-            let first = ws.self_rows[c].iter().filter_map(|(o, _)| *o).min();
-            first.unwrap_or(dof)
+            first
         } else {
             col.copy_from_slice(dense(c - ms));
             0
