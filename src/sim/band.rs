@@ -266,6 +266,117 @@ impl BandMatrix {
             }
         }
     }
+
+    /// [`Self::solve_in_place_from`] for `m` right-hand sides at once, stored interleaved:
+    /// `b[i * m + j]` is row i of column j, every column zero before `first`. Each column goes
+    /// through exactly the arithmetic of the single solve (bit-identical results); one pass
+    /// over the factor serves all columns, and the independent columns vectorise. For the
+    /// self-contact columns of the Newton step (`rod::newton_step`).
+    pub fn solve_many_in_place_from(&self, b: &mut [f64], m: usize, first: usize) {
+        let (n, bw) = (self.n, self.bw);
+        if m == 0 || n == 0 {
+            return;
+        }
+        let w = bw + 1;
+        let data = &self.data[..n * w];
+        let inv = &self.inv_diag[..n];
+        let b = &mut b[..n * m];
+        let head = if bw == 8 { n.min(8) } else { n };
+        debug_assert!(b[..first.min(n) * m].iter().all(|&v| v == 0.0));
+        let mut gathered = vec![0.0; bw];
+        for i in first.min(head)..head {
+            let row = &data[i * w..(i + 1) * w];
+            let k0 = i.saturating_sub(bw);
+            let o0 = k0 + bw - i;
+            for j in 0..m {
+                for (g, k) in gathered.iter_mut().zip(k0..i) {
+                    *g = b[k * m + j];
+                }
+                let s = dot(&row[o0..bw], &gathered[..i - k0]);
+                b[i * m + j] = (b[i * m + j] - s) * inv[i];
+            }
+        }
+        if n > head {
+            // Rows past the bandwidth: columns in groups of four lanes (then one by one), in a
+            // function compiled for the widest vectors the CPU has (IEEE-exact operations
+            // only, never contracted into FMA, so every path gives the same bits).
+            crate::nn::fastmath::dispatch(|| {
+                let (wide, rest) = (m - m % 4, m % 4);
+                for i in head.max(first)..n {
+                    let r: &[f64; 9] = data[i * 9..i * 9 + 9].try_into().unwrap();
+                    let rows = &mut b[(i - 8) * m..(i + 1) * m];
+                    for j in (0..wide).step_by(4) {
+                        forward_row8::<4>(rows, m, j, r, inv[i]);
+                    }
+                    for j in wide..wide + rest {
+                        forward_row8::<1>(rows, m, j, r, inv[i]);
+                    }
+                }
+                for i in (head..n).rev() {
+                    let r: &[f64; 9] = data[i * 9..i * 9 + 9].try_into().unwrap();
+                    let rows = &mut b[(i - 8) * m..(i + 1) * m];
+                    for j in (0..wide).step_by(4) {
+                        backward_row8::<4>(rows, m, j, r, inv[i]);
+                    }
+                    for j in wide..wide + rest {
+                        backward_row8::<1>(rows, m, j, r, inv[i]);
+                    }
+                }
+            });
+        }
+        for i in (0..head).rev() {
+            let row = &data[i * w..(i + 1) * w];
+            let k0 = i.saturating_sub(bw);
+            let o0 = k0 + bw - i;
+            for j in 0..m {
+                let xi = b[i * m + j] * inv[i];
+                b[i * m + j] = xi;
+                for (k, l) in (k0..i).zip(&row[o0..bw]) {
+                    b[k * m + j] -= l * xi;
+                }
+            }
+        }
+    }
+}
+
+/// Forward substitution of one kernel row (bw = 8) for the `L` interleaved columns
+/// `j .. j + L`: `rows` holds rows i − 8 ..= i, `m` values each. The arithmetic of
+/// [`dot8`] per column.
+#[inline(always)]
+fn forward_row8<const L: usize>(rows: &mut [f64], m: usize, j: usize, r: &[f64; 9], inv: f64) {
+    let (mut a, mut c) = ([0.0; L], [0.0; L]);
+    for k in 0..4 {
+        let x0: &[f64; L] = rows[2 * k * m + j..2 * k * m + j + L].try_into().unwrap();
+        let x1: &[f64; L] = rows[(2 * k + 1) * m + j..(2 * k + 1) * m + j + L]
+            .try_into()
+            .unwrap();
+        for l in 0..L {
+            a[l] += r[2 * k] * x0[l];
+            c[l] += r[2 * k + 1] * x1[l];
+        }
+    }
+    let cur: &mut [f64; L] = (&mut rows[8 * m + j..8 * m + j + L]).try_into().unwrap();
+    for l in 0..L {
+        cur[l] = (cur[l] - (a[l] + c[l])) * inv;
+    }
+}
+
+/// Back substitution of one kernel row for the `L` interleaved columns `j .. j + L` (layout of
+/// [`forward_row8`]).
+#[inline(always)]
+fn backward_row8<const L: usize>(rows: &mut [f64], m: usize, j: usize, r: &[f64; 9], inv: f64) {
+    let cur: &mut [f64; L] = (&mut rows[8 * m + j..8 * m + j + L]).try_into().unwrap();
+    let mut xi = [0.0; L];
+    for l in 0..L {
+        xi[l] = cur[l] * inv;
+        cur[l] = xi[l];
+    }
+    for k in 0..8 {
+        let x: &mut [f64; L] = (&mut rows[k * m + j..k * m + j + L]).try_into().unwrap();
+        for l in 0..L {
+            x[l] -= r[k] * xi[l];
+        }
+    }
 }
 
 #[inline(always)]
@@ -368,6 +479,55 @@ mod tests {
                 m.solve_in_place_from(&mut from, first);
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&full), bits(&from), "n={n} bw={bw} first={first}");
+            }
+        }
+    }
+
+    /// Many interleaved right-hand sides give each column's single solve bit for bit.
+    #[test]
+    fn many_right_hand_sides_match_single_solves() {
+        for (n, bw) in [(40, 8), (5, 8), (12, 8), (40, 3)] {
+            let mut a = BandMatrix::new(n, bw);
+            for i in 0..n {
+                a.add(i, i, 10.0 + i as f64 * 0.1);
+                for k in 1..=bw.min(i) {
+                    a.add(i, i - k, 1.0 / (k as f64 + 1.0) - 0.02 * (i as f64).cos());
+                }
+            }
+            assert!(a.cholesky());
+            for (m, first) in [(1, 0), (3, 0), (5, 9), (7, 2), (4, n)] {
+                // Column j is zero before first + j (the shared first is the smallest).
+                let cols: Vec<Vec<f64>> = (0..m)
+                    .map(|j| {
+                        (0..n)
+                            .map(|i| {
+                                if i < first + j {
+                                    0.0
+                                } else {
+                                    ((i * (j + 1)) as f64 * 0.37).sin() - 0.1 * j as f64
+                                }
+                            })
+                            .collect()
+                    })
+                    .collect();
+                let mut many = vec![0.0; n * m];
+                for (j, c) in cols.iter().enumerate() {
+                    for i in 0..n {
+                        many[i * m + j] = c[i];
+                    }
+                }
+                a.solve_many_in_place_from(&mut many, m, first);
+                for (j, c) in cols.iter().enumerate() {
+                    let mut single = c.clone();
+                    a.solve_in_place_from(&mut single, (first + j).min(n));
+                    for i in 0..n {
+                        assert_eq!(
+                            single[i].to_bits(),
+                            many[i * m + j].to_bits(),
+                            "n={n} bw={bw} m={m} first={first} column {j} row {i}"
+                        );
+                    }
+                }
             }
         }
     }

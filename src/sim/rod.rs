@@ -455,7 +455,8 @@ pub(crate) fn slip_f1(y: f64, eps: f64) -> (f64, f64) {
 /// `ws.step` ← (A + U Uᵀ − B S⁻¹ Bᵀ)⁻¹ `ws.step`, with A the factored band matrix in
 /// `ws.factor`, U the self-contact columns `ws.self_rows` and B, S the soft modes'
 /// coupling (`ws.mode_cols`, [`SoftModes`]). Woodbury with C = [U B], E = diag(I, −S⁻¹):
-/// A⁻¹b − A⁻¹C (E⁻¹ + CᵀA⁻¹C)⁻¹ CᵀA⁻¹b; one band solve per column plus a small dense solve.
+/// A⁻¹b − A⁻¹C (E⁻¹ + CᵀA⁻¹C)⁻¹ CᵀA⁻¹b; one band solve for all pairs' columns, one per soft
+/// mode, plus a small dense solve.
 fn newton_step(ws: &mut Workspace) {
     ws.factor.solve_in_place(&mut ws.step);
     let dof = ws.step.len();
@@ -471,44 +472,68 @@ fn newton_step(ws: &mut Workspace) {
             .sum()
     };
     let dense = |c: usize| &ws.mode_cols[modes[c] * dof..(modes[c] + 1) * dof];
-    let col_dot = |r: usize, v: &[f64]| -> f64 {
-        if r < ms {
-            sparse_dot(&ws.self_rows[r], v)
+    // W = A⁻¹C: the pairs' columns interleaved (`w_self[i * ms + c]`, one multi-column solve
+    // from the first free node of any pair; a pair's column is zero before its own), the soft
+    // modes' dense columns one by one (`w_modes`, column-major).
+    let mut w_self = vec![0.0; dof * ms];
+    let mut first = dof;
+    for (c, row) in ws.self_rows.iter().enumerate() {
+        for (o, u) in row {
+            if let Some(o) = *o {
+                w_self[o * ms + c] += u.x;
+                w_self[(o + 1) * ms + c] += u.y;
+                w_self[(o + 2) * ms + c] += u.z;
+                first = first.min(o);
+            }
+        }
+    }
+    ws.factor.solve_many_in_place_from(&mut w_self, ms, first);
+    let mut w_modes = vec![0.0; dof * mm];
+    for c in 0..mm {
+        let col = &mut w_modes[c * dof..(c + 1) * dof];
+        col.copy_from_slice(dense(c));
+        ws.factor.solve_in_place(col);
+    }
+    // Entry i of W's column c.
+    let w_at = |c: usize, i: usize| -> f64 {
+        if c < ms {
+            w_self[i * ms + c]
         } else {
-            dense(r - ms).iter().zip(v).map(|(a, b)| a * b).sum()
+            w_modes[(c - ms) * dof + i]
         }
     };
-    // W = A⁻¹C, column by column.
-    let mut w = vec![0.0; dof * m];
-    for c in 0..m {
-        let col = &mut w[c * dof..(c + 1) * dof];
-        // A pair's column is zero before its first free node.
-        let first = if c < ms {
-            let mut first = dof;
-            for (o, u) in &ws.self_rows[c] {
-                if let Some(o) = *o {
-                    col[o] += u.x;
-                    col[o + 1] += u.y;
-                    col[o + 2] += u.z;
-                    first = first.min(o);
-                }
-            }
-            first
+    // Cᵀ W: a pair's row is sparse (four nodes), a mode's dense.
+    let ctw = |r: usize, c: usize| -> f64 {
+        if r < ms {
+            ws.self_rows[r]
+                .iter()
+                .filter_map(|(o, u)| {
+                    o.map(|o| u.x * w_at(c, o) + u.y * w_at(c, o + 1) + u.z * w_at(c, o + 2))
+                })
+                .sum()
         } else {
-            col.copy_from_slice(dense(c - ms));
-            0
-        };
-        ws.factor.solve_in_place_from(col, first);
-    }
+            dense(r - ms)
+                .iter()
+                .enumerate()
+                .map(|(i, a)| a * w_at(c, i))
+                .sum()
+        }
+    };
     let k = nalgebra::DMatrix::from_fn(m, m, |r, c| {
         let e_inv = match (r < ms, c < ms) {
             (true, true) => (r == c) as u8 as f64,
             (false, false) => -ws.modes.stiffness[modes[r - ms]][modes[c - ms]],
             _ => 0.0,
         };
-        col_dot(r, &w[c * dof..(c + 1) * dof]) + e_inv
+        ctw(r, c) + e_inv
     });
-    let rhs = nalgebra::DVector::from_fn(m, |r, _| col_dot(r, &ws.step));
+    let rhs = nalgebra::DVector::from_fn(m, |r, _| {
+        if r < ms {
+            sparse_dot(&ws.self_rows[r], &ws.step)
+        } else {
+            dense(r - ms).iter().zip(&ws.step).map(|(a, b)| a * b).sum()
+        }
+    });
     // Positive definite with self-contact columns only; indefinite with soft modes.
     let y = if mm == 0 {
         k.cholesky().map(|ch| ch.solve(&rhs))
@@ -521,10 +546,10 @@ fn newton_step(ws: &mut Workspace) {
     if !y.iter().all(|v| v.is_finite()) {
         return;
     }
-    for (c, yc) in y.iter().enumerate() {
-        let col = &w[c * dof..(c + 1) * dof];
-        for (v, wc) in ws.step.iter_mut().zip(col) {
-            *v -= wc * yc;
+    // step −= W y, the columns subtracted in order.
+    for (i, v) in ws.step.iter_mut().enumerate() {
+        for (c, yc) in y.iter().enumerate() {
+            *v -= w_at(c, i) * yc;
         }
     }
 }
