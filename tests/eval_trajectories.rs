@@ -1,13 +1,13 @@
 //! `mtnav eval --trajectories FILE` writes the tip trajectories in the trainer's format, and a
 //! kept policy re-evaluated reproduces the trajectories its training run recorded: the
-//! committed IRL-dual run of the campaign (docs/results/campaign-seed0-s19), first episodes
+//! committed IRL-dual run of the campaign (docs/results/campaign), first episodes
 //! of its best evaluation. Fails when the simulator, the environment or the evaluation no
 //! longer give that run's episodes (then the committed results are from another simulator).
 
 use std::path::Path;
 use std::process::Command;
 
-const RUN: &str = "docs/results/campaign-seed0-s19/runs/irl-dual-seed0";
+const RUN: &str = "docs/results/campaign/runs/irl-dual-seed0";
 
 #[test]
 fn a_kept_policy_reproduces_its_recorded_trajectories() {
