@@ -6,6 +6,12 @@
 //!   maximum, the first step beyond 0.1, 1 and 5 mm, every 10th step) and to the previous
 //!   tolerance's path.
 //!
+//! - the proposal for item 3 put to the owner: the same comparison (reference vs tolerance / 10)
+//!   (and each tighter pair) with the snap-throughs set aside — a step where either path's wire tip moves more than
+//!   twice the commanded insertion plus 2 mm, and the `SNAP_AFTER` steps after it — counting
+//!   the snaps, the largest distance outside them, and whether the paths rejoin (< 1 mm)
+//!   after each one.
+//!
 //! `cargo run --release --example replay_tolerance -- [lica|rica] [TEST_INDEX]
 //! [STEP_TOLERANCE_MM] [EPS] [--configs DIR]` (defaults lica, 0, the shipped
 //! `step_tolerance_mm`, 1e-9, `configs`: a copy of `configs/` with other simulator settings)
@@ -77,6 +83,66 @@ fn summary(d: &[f64], limits: &[f64]) -> String {
         })
         .collect();
     format!("max {max:.3} mm; {}", firsts.join(", "))
+}
+
+/// Steps after a snap-through that are set aside with it (its settling).
+const SNAP_AFTER: usize = 3;
+
+/// Steps (0-based) where a tip path moves more than twice the commanded wire insertion
+/// plus 2 mm (a J-tip swing by rotation alone moves the tip ~1–2 mm): snap-throughs.
+fn snaps(path: &[Vec3], actions: &[[Actuation; 2]], control_hz: f64) -> Vec<usize> {
+    (1..path.len())
+        .filter(|&k| {
+            let commanded = actions[k][0].translation_mm_s.abs() / control_hz;
+            (path[k] - path[k - 1]).norm() > 2.0 * commanded + 2.0
+        })
+        .collect()
+}
+
+/// The item-3 comparison with the snap-throughs of either path set aside: the snaps of each,
+/// the largest distance outside them and where, the steps outside them beyond 1 mm, and how
+/// many snaps are followed by the paths rejoining within 1 mm before the next snap.
+fn snap_summary(a: &[Vec3], b: &[Vec3], actions: &[[Actuation; 2]], control_hz: f64) -> String {
+    let (sa, sb) = (snaps(a, actions, control_hz), snaps(b, actions, control_hz));
+    let mut set_aside = vec![false; a.len()];
+    let mut all: Vec<usize> = sa.iter().chain(&sb).copied().collect();
+    all.sort_unstable();
+    all.dedup();
+    for &k in &all {
+        for s in set_aside.iter_mut().skip(k).take(SNAP_AFTER + 1) {
+            *s = true;
+        }
+    }
+    let d = distances(a, b);
+    let outside: Vec<(usize, f64)> = d
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| !set_aside[*k])
+        .map(|(k, &x)| (k, x))
+        .collect();
+    let (worst_k, worst) = outside
+        .iter()
+        .copied()
+        .fold((0, 0.0f64), |m, (k, x)| if x > m.1 { (k, x) } else { m });
+    let beyond = outside.iter().filter(|(_, x)| *x > 1.0).count();
+    let rejoined = all
+        .iter()
+        .enumerate()
+        .filter(|&(i, &k)| {
+            let end = all.get(i + 1).copied().unwrap_or(d.len());
+            d[(k + 1).min(end)..end].iter().any(|&x| x < 1.0)
+        })
+        .count();
+    format!(
+        "snaps {} / {} (the looser / the tighter tolerance) at steps {:?}; outside them ({} of {} steps) max {worst:.3} mm at step {}, {beyond} steps > 1 mm; paths rejoin (< 1 mm) after {rejoined} of {} snaps",
+        sa.len(),
+        sb.len(),
+        all.iter().map(|k| k + 1).collect::<Vec<_>>(),
+        outside.len(),
+        d.len(),
+        worst_k + 1,
+        all.len()
+    )
 }
 
 fn every_10th(d: &[f64]) -> String {
@@ -168,12 +234,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             summary(&d, &[0.1, 1.0, 5.0])
         );
         println!("  every 10th step: {}", every_10th(&d));
+        if div == 10.0 {
+            println!(
+                "  outside snap-throughs: {}",
+                snap_summary(&reference, &path, &actions, cfg.control_hz)
+            );
+        }
         if let Some(p) = &previous {
             let dd = distances(&path, p);
             println!(
                 "  vs the previous tolerance: {}; every 10th: {}",
                 summary(&dd, &[1.0]),
                 every_10th(&dd)
+            );
+            println!(
+                "  vs the previous tolerance, outside snap-throughs: {}",
+                snap_summary(p, &path, &actions, cfg.control_hz)
             );
         }
         previous = Some(path);
