@@ -432,3 +432,51 @@ fn a_threaded_shaped_run_over_a_set_uses_the_irl_networks_as_is_and_says_so() {
     assert_eq!(first, ["kcl-mt", "gen-bovine-s1"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `mtnav eval --anatomies`: per arch type and per side as well as per anatomy and per type,
+/// the groups consistent with each other (a committed campaign policy on one generated
+/// anatomy's 20 held-out targets).
+#[test]
+fn eval_over_a_set_reports_per_arch_type_and_side() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mtnav"))
+        .args([
+            "eval",
+            "--policy",
+            "docs/results/campaign/runs/dense-dual-seed0/best.safetensors",
+            "--anatomies",
+            "I:101",
+            "--threads",
+            "1",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let groups = |k: &str| -> Vec<(String, u64, f64)> {
+        j[k].as_array()
+            .unwrap_or_else(|| panic!("no {k}"))
+            .iter()
+            .map(|g| {
+                (
+                    g["name"].as_str().unwrap().to_string(),
+                    g["episodes"].as_u64().unwrap(),
+                    g["success_rate_pct"].as_f64().unwrap(),
+                )
+            })
+            .collect()
+    };
+    let sides = groups("per_arch_type_and_side");
+    let names: Vec<&str> = sides.iter().map(|g| g.0.as_str()).collect();
+    assert_eq!(names, ["I lica", "I rica"]);
+    assert!(sides.iter().all(|g| g.1 == 10), "{sides:?}");
+    let types = groups("per_arch_type");
+    assert_eq!(types.len(), 1);
+    assert_eq!(types[0].1, 20);
+    let mean = (sides[0].2 + sides[1].2) / 2.0;
+    assert!((types[0].2 - mean).abs() < 1e-9, "{types:?} vs {sides:?}");
+}

@@ -410,11 +410,21 @@ fn eval_set(
     let by_type = mtnav::train::eval::group_summaries(&s.episodes, |e| {
         Some(anatomies::type_label(&e.anatomy))
     });
+    // Per arch type and side: whether a type's losses are one side's (e.g. the bovine LICA
+    // route through the brachiocephalic trunk).
+    let by_type_side = mtnav::train::eval::group_summaries(&s.episodes, |e| {
+        Some(format!(
+            "{} {}",
+            anatomies::type_label(&e.anatomy),
+            e.target.region
+        ))
+    });
     if a.json {
         let v = serde_json::json!({
             "summary": s,
             "per_anatomy": by_anatomy,
             "per_arch_type": by_type,
+            "per_arch_type_and_side": by_type_side,
         });
         return outln!("{}", serde_json::to_string_pretty(&v)?).map_err(Into::into);
     }
@@ -428,7 +438,11 @@ fn eval_set(
     )?;
     print_metrics(&s)?;
     print_selection(a.policy)?;
-    for (title, groups) in [("anatomy", &by_anatomy), ("arch type", &by_type)] {
+    for (title, groups) in [
+        ("anatomy", &by_anatomy),
+        ("arch type", &by_type),
+        ("arch type and side", &by_type_side),
+    ] {
         outln!("  per {title} (episodes, success rate, procedure time, path ratio):")?;
         for g in groups.iter() {
             outln!(
