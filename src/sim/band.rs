@@ -451,19 +451,25 @@ mod tests {
         check(5, 8); // fewer rows than the bandwidth
     }
 
+    /// A diagonally dominant n×n band matrix of bandwidth `bw`, factorised.
+    fn factored_test_matrix(n: usize, bw: usize) -> BandMatrix {
+        let mut m = BandMatrix::new(n, bw);
+        for i in 0..n {
+            m.add(i, i, 10.0 + i as f64 * 0.1);
+            for k in 1..=bw.min(i) {
+                m.add(i, i - k, 1.0 / (k as f64 + 1.0) - 0.02 * (i as f64).cos());
+            }
+        }
+        assert!(m.cholesky());
+        m
+    }
+
     /// A right-hand side zero before `first`: the shortened forward pass gives the full one's
     /// result bit for bit (general rows, kernel rows, and past the end).
     #[test]
     fn solving_from_the_first_non_zero_is_the_full_solve() {
         for (n, bw) in [(40, 8), (5, 8), (40, 3)] {
-            let mut m = BandMatrix::new(n, bw);
-            for i in 0..n {
-                m.add(i, i, 10.0 + i as f64 * 0.1);
-                for k in 1..=bw.min(i) {
-                    m.add(i, i - k, 1.0 / (k as f64 + 1.0) - 0.02 * (i as f64).cos());
-                }
-            }
-            assert!(m.cholesky());
+            let m = factored_test_matrix(n, bw);
             for first in [0, 3, 8, 9, 25, n] {
                 let b: Vec<f64> = (0..n)
                     .map(|i| {
@@ -487,14 +493,7 @@ mod tests {
     #[test]
     fn many_right_hand_sides_match_single_solves() {
         for (n, bw) in [(40, 8), (5, 8), (12, 8), (40, 3)] {
-            let mut a = BandMatrix::new(n, bw);
-            for i in 0..n {
-                a.add(i, i, 10.0 + i as f64 * 0.1);
-                for k in 1..=bw.min(i) {
-                    a.add(i, i - k, 1.0 / (k as f64 + 1.0) - 0.02 * (i as f64).cos());
-                }
-            }
-            assert!(a.cholesky());
+            let a = factored_test_matrix(n, bw);
             for (m, first) in [(1, 0), (3, 0), (5, 9), (7, 2), (4, n)] {
                 // Column j is zero before first + j (the shared first is the smallest).
                 let cols: Vec<Vec<f64>> = (0..m)
