@@ -283,16 +283,17 @@ impl BandMatrix {
         let b = &mut b[..n * m];
         let head = if bw == 8 { n.min(8) } else { n };
         debug_assert!(b[..first.min(n) * m].iter().all(|&v| v == 0.0));
-        let mut gathered = vec![0.0; bw];
         for i in first.min(head)..head {
             let row = &data[i * w..(i + 1) * w];
             let k0 = i.saturating_sub(bw);
             let o0 = k0 + bw - i;
             for j in 0..m {
-                for (g, k) in gathered.iter_mut().zip(k0..i) {
-                    *g = b[k * m + j];
-                }
-                let s = dot(&row[o0..bw], &gathered[..i - k0]);
+                // [`dot`]'s sum, in its order, over column j.
+                let s: f64 = row[o0..bw]
+                    .iter()
+                    .zip(k0..i)
+                    .map(|(l, k)| l * b[k * m + j])
+                    .sum();
                 b[i * m + j] = (b[i * m + j] - s) * inv[i];
             }
         }

@@ -466,12 +466,23 @@ fn newton_step(ws: &mut Workspace) {
     if m == 0 {
         return;
     }
-    let sparse_dot = |row: &[(Option<usize>, Vec3); 4], v: &[f64]| -> f64 {
-        row.iter()
-            .filter_map(|(o, u)| o.map(|o| u.x * v[o] + u.y * v[o + 1] + u.z * v[o + 2]))
-            .sum()
-    };
     let dense = |c: usize| &ws.mode_cols[modes[c] * dof..(modes[c] + 1) * dof];
+    // Row r of Cᵀ times the vector whose entry i is `v(i)`: a pair's row is sparse (four
+    // nodes), a mode's dense.
+    let c_dot = |r: usize, v: &dyn Fn(usize) -> f64| -> f64 {
+        if r < ms {
+            ws.self_rows[r]
+                .iter()
+                .filter_map(|(o, u)| o.map(|o| u.x * v(o) + u.y * v(o + 1) + u.z * v(o + 2)))
+                .sum()
+        } else {
+            dense(r - ms)
+                .iter()
+                .enumerate()
+                .map(|(i, a)| a * v(i))
+                .sum()
+        }
+    };
     // W = A⁻¹C: the pairs' columns interleaved (`w_self[i * ms + c]`, one multi-column solve
     // from the first free node of any pair; a pair's column is zero before its own), the soft
     // modes' dense columns one by one (`w_modes`, column-major).
@@ -502,38 +513,15 @@ fn newton_step(ws: &mut Workspace) {
             w_modes[(c - ms) * dof + i]
         }
     };
-    // Cᵀ W: a pair's row is sparse (four nodes), a mode's dense.
-    let ctw = |r: usize, c: usize| -> f64 {
-        if r < ms {
-            ws.self_rows[r]
-                .iter()
-                .filter_map(|(o, u)| {
-                    o.map(|o| u.x * w_at(c, o) + u.y * w_at(c, o + 1) + u.z * w_at(c, o + 2))
-                })
-                .sum()
-        } else {
-            dense(r - ms)
-                .iter()
-                .enumerate()
-                .map(|(i, a)| a * w_at(c, i))
-                .sum()
-        }
-    };
     let k = nalgebra::DMatrix::from_fn(m, m, |r, c| {
         let e_inv = match (r < ms, c < ms) {
             (true, true) => (r == c) as u8 as f64,
             (false, false) => -ws.modes.stiffness[modes[r - ms]][modes[c - ms]],
             _ => 0.0,
         };
-        ctw(r, c) + e_inv
+        c_dot(r, &|i| w_at(c, i)) + e_inv
     });
-    let rhs = nalgebra::DVector::from_fn(m, |r, _| {
-        if r < ms {
-            sparse_dot(&ws.self_rows[r], &ws.step)
-        } else {
-            dense(r - ms).iter().zip(&ws.step).map(|(a, b)| a * b).sum()
-        }
-    });
+    let rhs = nalgebra::DVector::from_fn(m, |r, _| c_dot(r, &|i| ws.step[i]));
     // Positive definite with self-contact columns only; indefinite with soft modes.
     let y = if mm == 0 {
         k.cholesky().map(|ch| ch.solve(&rhs))
@@ -546,10 +534,17 @@ fn newton_step(ws: &mut Workspace) {
     if !y.iter().all(|v| v.is_finite()) {
         return;
     }
-    // step −= W y, the columns subtracted in order.
-    for (i, v) in ws.step.iter_mut().enumerate() {
-        for (c, yc) in y.iter().enumerate() {
-            *v -= w_at(c, i) * yc;
+    // step −= W y: per entry the pairs' columns in order, then the modes'.
+    if ms > 0 {
+        for (v, w) in ws.step.iter_mut().zip(w_self.chunks_exact(ms)) {
+            for (wc, yc) in w.iter().zip(&y.as_slice()[..ms]) {
+                *v -= wc * yc;
+            }
+        }
+    }
+    for (col, yc) in w_modes.chunks_exact(dof).zip(&y.as_slice()[ms..]) {
+        for (v, wc) in ws.step.iter_mut().zip(col) {
+            *v -= wc * yc;
         }
     }
 }
