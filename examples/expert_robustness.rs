@@ -7,7 +7,8 @@
 //! `cargo run --release --example expert_robustness -- [snap|cont] [lica|rica] [train|test]
 //! [--env FILE] [--attempt K] [--noise SD --noise-steps N --seeds S] [--lead-min MM
 //! --lead-max MM --look-ahead MM --retract MM --backoff MM --junction-wait STEPS --cath-off MM
-//! --pull-back-loops 0|1 --aim-past-ostium 0|1 --hold-engaged-catheter 0|1] [--trace [--trace-every N]]` (the last ten override
+//! --pull-back-loops 0|1 --aim-past-ostium 0|1 --hold-engaged-catheter 0|1 --twisting-catheter 0|1]
+//! [--trace [--trace-every N]]` (the last eleven override
 //! the attempt's parameters; --trace prints the devices and the expert's state every N = 10
 //! steps)
 //!
@@ -64,6 +65,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "--hold-engaged-catheter",
         params.hold_engaged_catheter as u8 as f64,
     )? > 0.0;
+    if let Some(i) = args.iter().position(|a| a == "--twisting-catheter") {
+        params.twisting_catheter =
+            Some(args.get(i + 1).ok_or("--twisting-catheter needs 0 or 1")? != "0");
+    }
     let env_path = match args.iter().position(|a| a == "--env") {
         Some(i) => args.get(i + 1).ok_or("--env needs a value")?.clone(),
         None => "configs/env.toml".into(),

@@ -72,6 +72,22 @@ pub struct ScriptedParams {
     /// retracting wire); with the configuration of 2026-12-20 it had lost LICA targets
     /// there (0 / 10 against 10 / 10).
     pub hold_engaged_catheter: bool,
+    /// Drive the catheter as a device whose tip plane twists (`None`: exactly when the
+    /// simulator models torsion, `SimConfig::torsion`). With a rigid-torsion catheter its
+    /// shaped tip keeps the plane the parallel-transported frame gives it, and the rules above
+    /// were tuned (and the shipped demos recorded) so; a twisting catheter's tip settles in
+    /// the plane of the vessel's bend — at the top of the arch, toward the outer wall and the
+    /// ostia there — and the expert without these rules reached 39 of 100 perturbed
+    /// navigations (`mtnav sim bench --perturbed 5` with `torsion = true`). With them:
+    /// - its tip is turned toward the route [`CATHETER_LOOK_AHEAD_MM`] ahead of it while it
+    ///   moves, as the wire's J tip is (without the retry offsets);
+    /// - it counts as off the route only once its tip is [`CATHETER_OFF_DEPTH_MM`] outside
+    ///   the lumen of every route branch (or it is stuck), not when its snapped position
+    ///   flickers into a side branch at an ostium it rides past (a tip at the left
+    ///   subclavian's ostium backed out and advanced in turn for 300 steps);
+    /// - engaged in a route branch beyond the wire's tip (as for `hold_engaged_catheter`) it
+    ///   advances into it instead of holding, so the wire comes out of it into that branch.
+    pub twisting_catheter: Option<bool>,
 }
 
 impl Default for ScriptedParams {
@@ -88,6 +104,7 @@ impl Default for ScriptedParams {
             pull_back_loops: true,
             aim_past_ostium: true,
             hold_engaged_catheter: true,
+            twisting_catheter: None,
         }
     }
 }
@@ -148,6 +165,13 @@ const WEDGED_PUSH_MM: f64 = 30.0;
 /// the two aims in series of two back-outs reached 181 instead of 186 of 200 generated
 /// targets, `examples/generated_expert.rs`.)
 const OSTIUM_AIM_AFTER: u32 = 2;
+
+/// With `twisting_catheter`: how far ahead along the route the catheter's tip is aimed (mm;
+/// with the steering alone, the wire's 10 mm reached 0 of the 20 unperturbed navigations,
+/// 20 mm 41 and 30 mm 48 of the 100 perturbed ones), and how far outside the route's lumen
+/// its tip must be to count as off the route (mm).
+const CATHETER_LOOK_AHEAD_MM: f64 = 30.0;
+const CATHETER_OFF_DEPTH_MM: f64 = 5.0;
 
 /// The scripted expert for one target.
 #[derive(Debug, Clone)]
@@ -285,6 +309,7 @@ impl ScriptedController {
         let lw = sim.inserted(DeviceId::Guidewire);
         let lc = sim.inserted(DeviceId::Catheter);
         let lead = lw - lc;
+        let twisting = p.twisting_catheter.unwrap_or(sim.config().torsion);
         let cath_pos = anatomy.snap(&sim.tip(DeviceId::Catheter));
         let cath_path = self.field.path_length(&anatomy.branches, &cath_pos);
         // The wire has left the catheter and turned back (a loop in the arch).
@@ -330,7 +355,17 @@ impl ScriptedController {
         // in the aorta (the wire loses its support, the pushed length is lost): it holds
         // until its tip moves on again.
         let cath_off = !self.route.contains(&cath_pos.branch)
-            && (cath_path > self.cath_best_mm + p.catheter_off_mm || cath_stuck);
+            && if twisting {
+                let tip = sim.tip(DeviceId::Catheter);
+                let outside = self
+                    .route
+                    .iter()
+                    .map(|&b| anatomy.branches[b].nearest_lumen(&tip).0)
+                    .fold(f64::INFINITY, f64::min);
+                outside > CATHETER_OFF_DEPTH_MM || cath_stuck
+            } else {
+                cath_path > self.cath_best_mm + p.catheter_off_mm || cath_stuck
+            };
         let cath_may_follow =
             !cath_off && !cath_stuck && !off_route && cath_path > p.catheter_stop_mm;
         let mut wire = Actuation::default();
@@ -384,6 +419,22 @@ impl ScriptedController {
             cath.translation_mm_s = -vmax;
         } else if cath_may_follow && !retracting && lead > p.lead_min_mm {
             cath.translation_mm_s = vmax;
+        } else if twisting
+            && cath_engaged
+            && !cath_off
+            && !cath_stuck
+            && cath_path > p.catheter_stop_mm
+        {
+            // Engaged in the route's next branch: in, so the wire comes out there.
+            cath.translation_mm_s = vmax;
+        }
+        if twisting && cath.translation_mm_s != 0.0 {
+            let ahead = self.look_ahead(anatomy, &cath_pos, CATHETER_LOOK_AHEAD_MM);
+            cath.rotation_rad_s =
+                match bend_error(sim, DeviceId::Catheter, CATHETER_BEND_MM, &ahead) {
+                    Some(a) if a.abs() >= 0.35 => (a * sim.config().control_hz).clamp(-wmax, wmax),
+                    _ => 0.0,
+                };
         }
         [wire, cath]
     }
@@ -410,26 +461,37 @@ impl ScriptedController {
     }
 
     /// Signed angle (rad, in (−π, π]) from the wire's J-tip bending direction to the route
-    /// point `ahead`, about the wire 12 mm behind the tip (None where either direction is
-    /// undefined). Turning the device by it at up to the speed limit steers the tip; within
-    /// ±0.35 rad the expert does not turn.
+    /// point `ahead` ([`bend_error`]), offset after back-outs by ±0.5, ±1.0, … rad in turn,
+    /// so a retry never repeats the failed approach. Turning the device by it at up to the
+    /// speed limit steers the tip; within ±0.35 rad the expert does not turn.
     fn aim_error(&self, sim: &Simulator, ahead: &Vec3) -> Option<f64> {
-        let tip = sim.tip(DeviceId::Guidewire);
-        let base = sim.point_from_tip(DeviceId::Guidewire, 12.0);
-        let behind = sim.point_from_tip(DeviceId::Guidewire, 14.0);
-        let t = (base - behind).try_normalize(1e-9)?;
-        let perp = |v: Vec3| (v - t * t.dot(&v)).try_normalize(1e-9);
-        let (bend, want) = (perp(tip - base)?, perp(ahead - base)?);
-        // Signed angle from `bend` to `want` about t; rotating the device by +θ turns its
-        // bending direction by +θ about the tangent (right-handed). After back-outs the aim
-        // is offset by ±0.5, ±1.0, … rad in turn, so a retry never repeats the failed approach.
         let mag = 0.5 * self.retries.div_ceil(2) as f64;
         let offset = if self.retries % 2 == 1 { mag } else { -mag };
-        let angle = bend.cross(&want).dot(&t).atan2(bend.dot(&want)) + offset;
+        let angle = bend_error(sim, DeviceId::Guidewire, WIRE_BEND_MM, ahead)? + offset;
         Some(
             (angle + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI,
         )
     }
+}
+
+/// Where the shaped tips' bending direction is measured (mm from the tip): the tip relative
+/// to the device this far behind it, perpendicular to the device there. The wire's J (12.1 mm
+/// radius, 72°) bends within its last ~15 mm, the catheter's (20 mm, 45°) within ~16 mm.
+const WIRE_BEND_MM: f64 = 12.0;
+const CATHETER_BEND_MM: f64 = 16.0;
+
+/// Signed angle (rad, in (−π, π]) from device `d`'s tip bending direction to the point
+/// `ahead`, about the device `base_mm` behind its tip (None where either direction is
+/// undefined); rotating the device by +θ turns its bending direction by +θ about the
+/// tangent (right-handed).
+fn bend_error(sim: &Simulator, d: DeviceId, base_mm: f64, ahead: &Vec3) -> Option<f64> {
+    let tip = sim.tip(d);
+    let base = sim.point_from_tip(d, base_mm);
+    let behind = sim.point_from_tip(d, base_mm + 2.0);
+    let t = (base - behind).try_normalize(1e-9)?;
+    let perp = |v: Vec3| (v - t * t.dot(&v)).try_normalize(1e-9);
+    let (bend, want) = (perp(tip - base)?, perp(ahead - base)?);
+    Some(bend.cross(&want).dot(&t).atan2(bend.dot(&want)))
 }
 
 /// One scripted episode through the environment: the final info, both tips after reset
