@@ -151,6 +151,12 @@ impl Default for TwistParams {
     }
 }
 
+/// Relative energy decrease below which a twist Newton step is judged by the torque it leaves
+/// rather than by the energy: 25–300× the rounding noise of the energy as evaluated (a sum
+/// over the nodes of terms of mixed size; changes of 3e-13 to 4e-12 of it measured along the
+/// navigation bench).
+const ENERGY_TOLERANCE: f64 = 1e-10;
+
 /// Outcome of a twist solve.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct TwistReport {
@@ -350,8 +356,13 @@ impl TwistProblem<'_> {
         }
         let mut lambda = 1e-6;
         let mut residual = f64::INFINITY;
+        // The assembly at `phi` when the last accepted step made it (judged by the torque).
+        let mut assembled: Option<f64> = None;
         for it in 0..params.max_iterations {
-            let e0 = self.assemble(phi, ws);
+            let e0 = match assembled.take() {
+                Some(e) => e,
+                None => self.assemble(phi, ws),
+            };
             residual = ws.g.iter().fold(0.0, |m, v| m.max(v.abs()));
             if !residual.is_finite() {
                 break;
@@ -387,6 +398,32 @@ impl TwistProblem<'_> {
                     for (i, ti) in t.iter_mut().enumerate() {
                         *ti += scale * ws.step[2 * (j - 1) + i];
                     }
+                }
+                // Where the (nearly undamped) Newton step predicts a decrease below
+                // ENERGY_TOLERANCE of the energy, the energy cannot tell a better iterate from
+                // a worse one (measured: the iterates then wandered at 1e-8–1e-7 N·mm for the
+                // rest of the 100 iterations, on the very soft twist of the long wire inside
+                // the catheter): the step is judged by the torque it leaves instead.
+                let decrease = -scale * dot(&ws.g, &ws.step);
+                if lambda < 1e-2 && decrease <= ENERGY_TOLERANCE * e0.abs() {
+                    let trial = std::mem::take(&mut ws.trial);
+                    let e1 = self.assemble(&trial, ws);
+                    let r1 = ws.g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                    if e1.is_finite() && r1 < residual {
+                        phi.copy_from_slice(&trial);
+                        ws.trial = trial;
+                        assembled = Some(e1);
+                        accepted = true;
+                        break;
+                    }
+                    // No better by either measure: the numerical equilibrium.
+                    ws.trial = trial;
+                    self.assemble(phi, ws);
+                    return TwistReport {
+                        iterations: it,
+                        residual_torque: residual,
+                        converged: residual < params.torque_tolerance,
+                    };
                 }
                 let e1 = self.energy(&ws.trial);
                 if e1.is_finite() && e1 <= e0 + 1e-13 * e0.abs() {
@@ -552,4 +589,8 @@ mod tests {
             assert!((phi[1][0] - near).abs() < 0.01, "GJ {gj}: {}", phi[1][0]);
         }
     }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
