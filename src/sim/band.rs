@@ -380,8 +380,9 @@ fn backward_row8<const L: usize>(rows: &mut [f64], m: usize, j: usize, r: &[f64;
     }
 }
 
+/// Σ aᵢ bᵢ over the shorter slice.
 #[inline(always)]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 

@@ -39,6 +39,7 @@
 use crate::anatomy::Vec3;
 
 use super::band::BandMatrix;
+use super::band::dot;
 use super::rod::{SoftModes, slip_f0, slip_f1};
 
 /// What the twist solve needs to know about one node of the shared centreline.
@@ -589,8 +590,4 @@ mod tests {
             assert!((phi[1][0] - near).abs() < 0.01, "GJ {gj}: {}", phi[1][0]);
         }
     }
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
