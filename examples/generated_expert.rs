@@ -4,7 +4,8 @@
 //! steps, where the failures ended) and the totals per type.
 //!
 //! `cargo run --release --example generated_expert -- [SEEDS] [FIRST_SEED] [EVERY]
-//! [--centreline-aim] [--no-hold] [--attempts=K]` (default 5, 0, 1; EVERY = k drives only
+//! [--centreline-aim] [--no-hold] [--attempts=K] [--torsion]` (default 5, 0, 1; `--torsion`
+//! turns the simulator's torsion on, and with it `ScriptedParams::twisting_catheter`; EVERY = k drives only
 //! every k-th held-out target of each side, for a quick look; the flags turn
 //! `ScriptedParams::aim_past_ostium` off, the expert before 2026-12-20, and
 //! `ScriptedParams::hold_engaged_catheter` off, the expert before 2026-12-21 —
@@ -27,11 +28,12 @@ use mtnav::sim::{DeviceConfig, SimConfig};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (flags, positional): (Vec<String>, Vec<String>) =
         std::env::args().skip(1).partition(|a| a.starts_with("--"));
-    const FLAGS: [&str; 4] = [
+    const FLAGS: [&str; 5] = [
         "--centreline-aim",
         "--no-hold",
         "--hold-engaged-catheter",
         "--attempts=",
+        "--torsion",
     ];
     if let Some(f) = flags.iter().find(|f| {
         !FLAGS
@@ -59,7 +61,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let every: usize = args.next().map_or(Ok(1), |s| s.parse())?;
     let gw = DeviceConfig::load(Path::new("configs/devices/guidewire.toml"))?;
     let cath = DeviceConfig::load(Path::new("configs/devices/catheter.toml"))?;
-    let sim = SimConfig::load(Path::new("configs/sim.toml"))?;
+    let mut sim = SimConfig::load(Path::new("configs/sim.toml"))?;
+    sim.torsion = has("--torsion");
     let root = std::env::temp_dir().join(format!("mtnav-generated-expert-{}", std::process::id()));
     let t0 = Instant::now();
     let mut totals = Vec::new();
