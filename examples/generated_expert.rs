@@ -4,8 +4,9 @@
 //! steps, where the failures ended) and the totals per type.
 //!
 //! `cargo run --release --example generated_expert -- [SEEDS] [FIRST_SEED] [EVERY]
-//! [--centreline-aim] [--no-hold] [--attempts=K] [--torsion]` (default 5, 0, 1; `--torsion`
-//! turns the simulator's torsion on, and with it `ScriptedParams::twisting_catheter`; EVERY = k drives only
+//! [--centreline-aim] [--no-hold] [--attempts=K] [--torsion [--no-twisting-catheter]]` (default 5, 0, 1; `--torsion`
+//! turns the simulator's torsion on, and with it `ScriptedParams::twisting_catheter` unless
+//! `--no-twisting-catheter`; EVERY = k drives only
 //! every k-th held-out target of each side, for a quick look; the flags turn
 //! `ScriptedParams::aim_past_ostium` off, the expert before 2026-12-20, and
 //! `ScriptedParams::hold_engaged_catheter` off, the expert before 2026-12-21 —
@@ -28,12 +29,13 @@ use mtnav::sim::{DeviceConfig, SimConfig};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (flags, positional): (Vec<String>, Vec<String>) =
         std::env::args().skip(1).partition(|a| a.starts_with("--"));
-    const FLAGS: [&str; 5] = [
+    const FLAGS: [&str; 6] = [
         "--centreline-aim",
         "--no-hold",
         "--hold-engaged-catheter",
         "--attempts=",
         "--torsion",
+        "--no-twisting-catheter",
     ];
     if let Some(f) = flags.iter().find(|f| {
         !FLAGS
@@ -53,6 +55,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let params = mtnav::scripted::ScriptedParams {
         aim_past_ostium: !has("--centreline-aim"),
         hold_engaged_catheter: !has("--no-hold"),
+        twisting_catheter: has("--no-twisting-catheter").then_some(false),
         ..Default::default()
     };
     let mut args = positional.into_iter();
