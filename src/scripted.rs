@@ -310,7 +310,8 @@ impl ScriptedController {
         let lc = sim.inserted(DeviceId::Catheter);
         let lead = lw - lc;
         let twisting = p.twisting_catheter.unwrap_or(sim.config().torsion);
-        let cath_pos = anatomy.snap(&sim.tip(DeviceId::Catheter));
+        let cath_tip = sim.tip(DeviceId::Catheter);
+        let cath_pos = anatomy.snap(&cath_tip);
         let cath_path = self.field.path_length(&anatomy.branches, &cath_pos);
         // The wire has left the catheter and turned back (a loop in the arch).
         let looped = p.pull_back_loops && lead > LOOP_LEAD_MM && path > cath_path + LOOP_MARGIN_MM;
@@ -355,17 +356,17 @@ impl ScriptedController {
         // in the aorta (the wire loses its support, the pushed length is lost): it holds
         // until its tip moves on again.
         let cath_off = !self.route.contains(&cath_pos.branch)
-            && if twisting {
-                let tip = sim.tip(DeviceId::Catheter);
-                let outside = self
-                    .route
-                    .iter()
-                    .map(|&b| anatomy.branches[b].nearest_lumen(&tip).0)
-                    .fold(f64::INFINITY, f64::min);
-                outside > CATHETER_OFF_DEPTH_MM || cath_stuck
-            } else {
-                cath_path > self.cath_best_mm + p.catheter_off_mm || cath_stuck
-            };
+            && (cath_stuck
+                || if twisting {
+                    let outside = self
+                        .route
+                        .iter()
+                        .map(|&b| anatomy.branches[b].nearest_lumen(&cath_tip).0)
+                        .fold(f64::INFINITY, f64::min);
+                    outside > CATHETER_OFF_DEPTH_MM
+                } else {
+                    cath_path > self.cath_best_mm + p.catheter_off_mm
+                });
         let cath_may_follow =
             !cath_off && !cath_stuck && !off_route && cath_path > p.catheter_stop_mm;
         let mut wire = Actuation::default();
@@ -387,10 +388,7 @@ impl ScriptedController {
                     }
                 }
                 let aim = self.aim_error(sim, &ahead);
-                wire.rotation_rad_s = match aim {
-                    Some(a) if a.abs() >= 0.35 => (a * sim.config().control_hz).clamp(-wmax, wmax),
-                    _ => 0.0,
-                };
+                wire.rotation_rad_s = turn_speed(sim, aim);
                 if lead < p.lead_max_mm || !cath_may_follow {
                     let turned_away = aim.is_some_and(|a| a.abs() > 0.6)
                         && anatomy.snap(&ahead).branch != tip_pos.branch;
@@ -430,11 +428,10 @@ impl ScriptedController {
         }
         if twisting && cath.translation_mm_s != 0.0 {
             let ahead = self.look_ahead(anatomy, &cath_pos, CATHETER_LOOK_AHEAD_MM);
-            cath.rotation_rad_s =
-                match bend_error(sim, DeviceId::Catheter, CATHETER_BEND_MM, &ahead) {
-                    Some(a) if a.abs() >= 0.35 => (a * sim.config().control_hz).clamp(-wmax, wmax),
-                    _ => 0.0,
-                };
+            cath.rotation_rad_s = turn_speed(
+                sim,
+                bend_error(sim, DeviceId::Catheter, CATHETER_BEND_MM, &ahead),
+            );
         }
         [wire, cath]
     }
@@ -479,6 +476,16 @@ impl ScriptedController {
 /// radius, 72°) bends within its last ~15 mm, the catheter's (20 mm, 45°) within ~16 mm.
 const WIRE_BEND_MM: f64 = 12.0;
 const CATHETER_BEND_MM: f64 = 16.0;
+
+/// The rotation speed (rad/s) that turns a tip by its aim error `aim` (rad) within one control
+/// step, at most the speed limit; none within ±0.35 rad or without an aim.
+fn turn_speed(sim: &Simulator, aim: Option<f64>) -> f64 {
+    let wmax = sim.config().max_rotation_rad_s;
+    match aim {
+        Some(a) if a.abs() >= 0.35 => (a * sim.config().control_hz).clamp(-wmax, wmax),
+        _ => 0.0,
+    }
+}
 
 /// Signed angle (rad, in (−π, π]) from device `d`'s tip bending direction to the point
 /// `ahead`, about the device `base_mm` behind its tip (None where either direction is

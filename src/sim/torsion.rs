@@ -38,8 +38,7 @@
 
 use crate::anatomy::Vec3;
 
-use super::band::BandMatrix;
-use super::band::dot;
+use super::band::{BandMatrix, dot};
 use super::rod::{SoftModes, slip_f0, slip_f1};
 
 /// What the twist solve needs to know about one node of the shared centreline.
@@ -157,6 +156,11 @@ impl Default for TwistParams {
 /// over the nodes of terms of mixed size; changes of 3e-13 to 4e-12 of it measured along the
 /// navigation bench).
 const ENERGY_TOLERANCE: f64 = 1e-10;
+
+/// The largest net torque of a gradient (N·mm).
+fn max_abs(g: &[f64]) -> f64 {
+    g.iter().fold(0.0, |m, v| m.max(v.abs()))
+}
 
 /// Outcome of a twist solve.
 #[derive(Debug, Clone, Copy, Default)]
@@ -364,7 +368,7 @@ impl TwistProblem<'_> {
                 Some(e) => e,
                 None => self.assemble(phi, ws),
             };
-            residual = ws.g.iter().fold(0.0, |m, v| m.max(v.abs()));
+            residual = max_abs(&ws.g);
             if !residual.is_finite() {
                 break;
             }
@@ -409,7 +413,7 @@ impl TwistProblem<'_> {
                 if lambda < 1e-2 && decrease <= ENERGY_TOLERANCE * e0.abs() {
                     let trial = std::mem::take(&mut ws.trial);
                     let e1 = self.assemble(&trial, ws);
-                    let r1 = ws.g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                    let r1 = max_abs(&ws.g);
                     if e1.is_finite() && r1 < residual {
                         phi.copy_from_slice(&trial);
                         ws.trial = trial;
@@ -417,9 +421,9 @@ impl TwistProblem<'_> {
                         accepted = true;
                         break;
                     }
-                    // No better by either measure: the numerical equilibrium.
+                    // No better by either measure: the numerical equilibrium (the factor
+                    // `soft_modes` reuses is still the one at `phi`).
                     ws.trial = trial;
-                    self.assemble(phi, ws);
                     return TwistReport {
                         iterations: it,
                         residual_torque: residual,
