@@ -1,9 +1,12 @@
 //! Anatomy: loading, error reporting, junction graph and path lengths on kcl-mt and on
 //! synthetic vessels.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use mtnav::anatomy::{Anatomy, AnatomyConfig, Branch, Split, Vec3};
+
+mod common;
+use common::TestDir;
 
 const KCL: &str = "configs/anatomy/kcl-mt.toml";
 
@@ -11,16 +14,9 @@ fn kcl() -> Anatomy {
     Anatomy::load(Path::new(KCL)).expect("shipped anatomy loads")
 }
 
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mtnav-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 /// A copy of kcl-mt whose TOML or files a test can break.
-fn broken_copy(name: &str, edit: impl FnOnce(&Path)) -> (PathBuf, String) {
-    let dir = tmpdir(name);
+fn broken_copy(name: &str, edit: impl FnOnce(&Path)) -> (TestDir, String) {
+    let dir = TestDir::new(name);
     let data = dir.join("kcl-mt");
     std::fs::create_dir_all(data.join("centerlines")).unwrap();
     for e in std::fs::read_dir("configs/anatomy/kcl-mt/centerlines").unwrap() {
@@ -64,19 +60,18 @@ fn shipped_anatomy_loads_with_regions_and_split() {
 
 #[test]
 fn missing_toml_field_names_file_and_field() {
-    let (dir, err) = broken_copy("missing", |d| {
+    let (_dir, err) = broken_copy("missing", |d| {
         let t = std::fs::read_to_string(d.join("a.toml")).unwrap();
         let t = t.replace("[insertion]", "[insertion_typo]");
         std::fs::write(d.join("a.toml"), t).unwrap();
     });
     assert!(err.contains("a.toml"), "{err}");
     assert!(err.contains("insertion"), "{err}");
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn non_numeric_radius_names_file_and_field() {
-    let (dir, err) = broken_copy("radius", |d| {
+    let (_dir, err) = broken_copy("radius", |d| {
         let f = d.join("kcl-mt/centerlines/bct.mrk.json");
         let mut j: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
@@ -90,12 +85,11 @@ fn non_numeric_radius_names_file_and_field() {
     });
     assert!(err.contains("bct.mrk.json"), "{err}");
     assert!(err.contains("Radius") && err.contains("[3]"), "{err}");
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn empty_curve_is_an_error() {
-    let (dir, err) = broken_copy("empty", |d| {
+    let (_dir, err) = broken_copy("empty", |d| {
         let f = d.join("kcl-mt/centerlines/rsa.mrk.json");
         let mut j: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
@@ -108,20 +102,18 @@ fn empty_curve_is_an_error() {
             && err.contains("empty curve"),
         "{err}"
     );
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn unreadable_and_malformed_obj_are_errors() {
-    let (dir, err) = broken_copy("noobj", |d| {
+    let (_dir, err) = broken_copy("noobj", |d| {
         std::fs::remove_file(d.join("kcl-mt/lumen.obj")).unwrap();
     });
     assert!(
         err.contains("lumen.obj") && err.contains("cannot read"),
         "{err}"
     );
-    let _ = std::fs::remove_dir_all(dir);
-    let (dir, err) = broken_copy("badobj", |d| {
+    let (_dir, err) = broken_copy("badobj", |d| {
         std::fs::write(
             d.join("kcl-mt/lumen.obj"),
             "v 0 0 0\nv 1 0 0\nv 0 1 x\nf 1 2 3\n",
@@ -129,8 +121,7 @@ fn unreadable_and_malformed_obj_are_errors() {
         .unwrap();
     });
     assert!(err.contains("lumen.obj") && err.contains("line 3"), "{err}");
-    let _ = std::fs::remove_dir_all(dir);
-    let (dir, err) = broken_copy("badface", |d| {
+    let (_dir, err) = broken_copy("badface", |d| {
         std::fs::write(
             d.join("kcl-mt/lumen.obj"),
             "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n",
@@ -141,7 +132,6 @@ fn unreadable_and_malformed_obj_are_errors() {
         err.contains("line 4") && err.contains("out of range"),
         "{err}"
     );
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]

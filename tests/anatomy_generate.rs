@@ -14,16 +14,13 @@ use mtnav::env::{EnvConfig, MtEnv, TargetRef};
 use mtnav::lumen::Lumen;
 use mtnav::sim::{DeviceConfig, SimConfig};
 
-fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mtnav-gen-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
+mod common;
+use common::TestDir;
 
 /// 20 anatomies: seeds 0..5 of each type, written under a directory named after the
 /// caller (tests run in parallel) and loaded back.
 fn twenty(caller: &str) -> Vec<(ArchType, u64, Anatomy)> {
-    let root = temp(caller);
+    let root = TestDir::absent(caller);
     let mut out = Vec::new();
     for t in ArchType::ALL {
         for seed in 0..5 {
@@ -32,7 +29,6 @@ fn twenty(caller: &str) -> Vec<(ArchType, u64, Anatomy)> {
             out.push((t, seed, Anatomy::load(&toml).unwrap()));
         }
     }
-    let _ = std::fs::remove_dir_all(&root);
     out
 }
 
@@ -65,7 +61,7 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
 
 #[test]
 fn the_same_type_and_seed_give_the_same_files_and_a_kcl_mt_like_tree() {
-    let root = temp("determinism");
+    let root = TestDir::absent("determinism");
     let write = |t, seed, name: &str| {
         let dir = root.join(name);
         generate(t, seed).write(&dir).unwrap();
@@ -109,7 +105,6 @@ fn the_same_type_and_seed_give_the_same_files_and_a_kcl_mt_like_tree() {
         assert_eq!(region.split(Split::Train).count(), 20);
         assert_eq!(region.split(Split::Test).count(), 10);
     }
-    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]
@@ -247,7 +242,7 @@ fn scripted_expert_on_twenty_generated_anatomies() {
 
 #[test]
 fn generate_refuses_a_non_empty_out_and_unknown_types_with_one_line() {
-    let dir = temp("cli");
+    let dir = TestDir::absent("cli");
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("keep.txt"), "x").unwrap();
     let run = |args: &[&str]| {
@@ -328,5 +323,4 @@ fn generate_refuses_a_non_empty_out_and_unknown_types_with_one_line() {
             .iter()
             .all(|c| c["passed"] == true)
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }

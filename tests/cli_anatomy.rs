@@ -2,6 +2,9 @@
 
 use std::process::Command;
 
+mod common;
+use common::TestDir;
+
 #[test]
 fn anatomy_json_has_the_documented_keys() {
     let out = Command::new(env!("CARGO_BIN_EXE_mtnav"))
@@ -33,8 +36,7 @@ fn anatomy_json_has_the_documented_keys() {
 
 #[test]
 fn anatomy_plot_writes_png_and_svg_and_rejects_other_formats() {
-    let dir = std::env::temp_dir().join(format!("mtnav-cli-anatomy-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = TestDir::new("cli-anatomy");
     for ext in ["png", "svg"] {
         let f = dir.join(format!("a.{ext}"));
         let out = Command::new(env!("CARGO_BIN_EXE_mtnav"))
@@ -63,5 +65,4 @@ fn anatomy_plot_writes_png_and_svg_and_rejects_other_formats() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("nope.toml"));
-    let _ = std::fs::remove_dir_all(dir);
 }

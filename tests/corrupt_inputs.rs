@@ -5,17 +5,13 @@
 //! numbers, NaN written into weight data), so a failure is reproducible.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
-fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mtnav-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::TestDir;
 
 /// Generated corruptions of `bytes`: `cuts` truncations and `flips` copies with 1–8 random
 /// bytes changed.
@@ -98,7 +94,7 @@ fn check<T, E: std::fmt::Display>(
 
 #[test]
 fn corrupt_inputs_give_errors_naming_the_file_and_never_panic() {
-    let dir = tmp_dir("corrupt");
+    let dir = TestDir::new("corrupt");
     let mut rng = StdRng::seed_from_u64(15);
     let mut total = (0, 0);
     let mut add = |(n, e): (usize, usize)| {
@@ -247,5 +243,4 @@ fn corrupt_inputs_give_errors_naming_the_file_and_never_panic() {
         "{} corrupt inputs, {} errors naming the file, 0 panics",
         total.0, total.1
     );
-    std::fs::remove_dir_all(&dir).ok();
 }

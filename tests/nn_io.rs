@@ -5,21 +5,18 @@ use mtnav::nn::{Activation, Lstm, Mlp, Module, NnError};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
+mod common;
+use common::TestDir;
+
 #[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
 struct Arch {
     sizes: Vec<usize>,
     hidden: usize,
 }
 
-fn tmpdir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("mtnav-nn-io-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
-}
-
 #[test]
 fn round_trip_and_pytorch_layout() {
-    let dir = tmpdir("rt");
+    let dir = TestDir::new("rt");
     let path = dir.join("policy.safetensors");
     let mut rng = StdRng::seed_from_u64(1);
     let mlp = Mlp::new(&[3, 5, 2], Activation::Relu, Activation::Identity, &mut rng);
@@ -64,12 +61,11 @@ fn round_trip_and_pytorch_layout() {
         &[16, 3]
     );
     assert_eq!(st.tensor("policy.2.bias").expect("bias").shape(), &[2]);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn wrong_shape_missing_and_extra_tensors_are_named() {
-    let dir = tmpdir("err");
+    let dir = TestDir::new("err");
     let path = dir.join("q.safetensors");
     let mut rng = StdRng::seed_from_u64(2);
     let mlp = Mlp::new(&[3, 5, 1], Activation::Relu, Activation::Identity, &mut rng);
@@ -117,12 +113,11 @@ fn wrong_shape_missing_and_extra_tensors_are_named() {
     assert!(matches!(err, NnError::Format { .. }), "{err}");
     let err = load(&dir.join("absent.safetensors"), &mut [("q1", &mut same)]).expect_err("absent");
     assert!(matches!(err, NnError::Io { .. }), "{err}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn extra_tensor_is_rejected() {
-    let dir = tmpdir("extra");
+    let dir = TestDir::new("extra");
     let path = dir.join("two.safetensors");
     let mut rng = StdRng::seed_from_u64(3);
     let a = Mlp::new(&[2, 2], Activation::Relu, Activation::Identity, &mut rng);
@@ -134,12 +129,11 @@ fn extra_tensor_is_rejected() {
         matches!(&err, NnError::UnexpectedTensor { name, .. } if name.starts_with("b.")),
         "{err}"
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn non_finite_weights_are_neither_saved_nor_loaded() {
-    let dir = tmpdir("nan");
+    let dir = TestDir::new("nan");
     let path = dir.join("nan.safetensors");
     let mut rng = StdRng::seed_from_u64(3);
     let mut mlp = Mlp::new(&[3, 4, 2], Activation::Relu, Activation::Identity, &mut rng);
@@ -155,5 +149,4 @@ fn non_finite_weights_are_neither_saved_nor_loaded() {
     );
     assert!(err.to_string().contains("nan.safetensors"), "{err}");
     assert!(!path.exists(), "nothing is written");
-    std::fs::remove_dir_all(&dir).ok();
 }

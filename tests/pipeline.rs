@@ -9,9 +9,12 @@ use mtnav::pipeline::slurm::{self, SlurmConfig};
 use mtnav::pipeline::{self, Plan, RunProgress, RunState, TaskStart};
 use mtnav::train::RewardKind;
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mtnav-pipeline-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+mod common;
+use common::TestDir;
+
+/// A scratch pipeline directory with its `runs/`.
+fn pipeline_dir(name: &str) -> TestDir {
+    let d = TestDir::new(name);
     std::fs::create_dir_all(d.join("runs")).unwrap();
     d
 }
@@ -46,7 +49,7 @@ fn plan_is_seed_major_over_the_four_configurations_and_round_trips() {
     );
     assert_eq!(p.runs[6].reward, RewardKind::Irl);
     assert_eq!(p.runs[4].tracking, Tracking::Single);
-    let d = tmp("plan");
+    let d = pipeline_dir("plan");
     p.save(&d).unwrap();
     assert_eq!(Plan::load(&d).unwrap(), p);
     // The report still finds the quick flag in the same file.
@@ -73,7 +76,7 @@ fn checkpoint(dir: &Path, step: u64) {
 
 #[test]
 fn progress_and_task_start_follow_the_run_directory() {
-    let d = tmp("progress");
+    let d = pipeline_dir("progress");
     let run = d.join("runs").join("dense-single-seed0");
     assert_eq!(pipeline::run_progress(&run, 3000), RunProgress::NotStarted);
     assert_eq!(pipeline::task_start(&run, 3000).unwrap(), TaskStart::Fresh);
@@ -114,7 +117,7 @@ fn progress_and_task_start_follow_the_run_directory() {
 
 #[test]
 fn status_without_a_scheduler_reads_runs_and_logs() {
-    let d = tmp("status");
+    let d = pipeline_dir("status");
     let p = plan(&[0]);
     p.save(&d).unwrap();
     let r1 = p.run_dir(&d, 1);
@@ -224,7 +227,7 @@ fn slurm_options_are_checked() {
             "{e}"
         );
     }
-    let d = tmp("slurmcfg");
+    let d = pipeline_dir("slurmcfg");
     let f = d.join("slurm.toml");
     std::fs::write(&f, "partitoin = \"cpu\"\n").unwrap();
     let e = SlurmConfig::load(&f).unwrap_err().to_string();
@@ -256,7 +259,7 @@ fn squeue_and_sacct_output_maps_to_run_states() {
 
 #[test]
 fn a_task_cannot_run_twice_at_once() {
-    let d = tmp("lock");
+    let d = pipeline_dir("lock");
     let held = pipeline::lock_task(&d, 3).unwrap();
     let e = pipeline::lock_task(&d, 3).unwrap_err().to_string();
     assert!(

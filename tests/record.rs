@@ -1,7 +1,7 @@
 //! The recording studio: the app as a pure state machine (keys → actions and state changes,
 //! no terminal), its drawing into ratatui's TestBackend, and the shipped demonstrations.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyEventState, KeyModifiers};
 use mtnav::demo::{self, Demonstrator};
@@ -11,11 +11,8 @@ use mtnav::sim::DeviceId;
 use ratatui::Terminal;
 use ratatui::backend::TestBackend;
 
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mtnav-record-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
+mod common;
+use common::TestDir;
 
 fn app(dir: &Path) -> App {
     let env = MtEnv::load(Path::new("configs/env.toml")).unwrap();
@@ -41,7 +38,7 @@ fn release(code: KeyCode) -> KeyEvent {
 
 #[test]
 fn keys_map_to_the_discrete_action_set() {
-    let dir = tmpdir("keys");
+    let dir = TestDir::absent("keys");
     let mut a = app(&dir);
     assert_eq!(a.action(), demo::ZERO_ACTION);
     a.on_key(key(KeyCode::Up)).unwrap();
@@ -73,12 +70,11 @@ fn keys_map_to_the_discrete_action_set() {
     assert_eq!(a.action().levels(), [0, 1, 0, 0]);
     a.on_key(release(KeyCode::Right)).unwrap();
     assert_eq!(a.action(), demo::ZERO_ACTION);
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn pause_restart_keep_discard_and_quit() {
-    let dir = tmpdir("flow");
+    let dir = TestDir::absent("flow");
     let mut a = app(&dir);
     // K before anything happened keeps nothing.
     a.on_key(key(KeyCode::Char('k'))).unwrap();
@@ -143,7 +139,6 @@ fn pause_restart_keep_discard_and_quit() {
         files, 2,
         "the kept and the unfinished demo; the discarded one is gone"
     );
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 fn screen(a: &App, w: u16, h: u16) -> String {
@@ -162,7 +157,7 @@ fn screen(a: &App, w: u16, h: u16) -> String {
 
 #[test]
 fn ui_shows_the_view_the_panel_and_the_key_map() {
-    let dir = tmpdir("ui");
+    let dir = TestDir::absent("ui");
     let mut a = app(&dir);
     for _ in 0..2 {
         a.on_key(key(KeyCode::Up)).unwrap();
@@ -192,14 +187,14 @@ fn ui_shows_the_view_the_panel_and_the_key_map() {
     assert!(screen(&a, 120, 40).contains("PAUSED"));
     let small = screen(&a, 60, 20);
     assert!(small.contains("terminal too small"), "{small}");
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn record_without_a_terminal_says_so() {
+    let dir = TestDir::absent("noterm");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_mtnav"))
         .args(["record", "--branch", "lica", "--out"])
-        .arg(tmpdir("noterm"))
+        .arg(&*dir)
         .stdin(std::process::Stdio::null())
         .output()
         .unwrap();

@@ -8,19 +8,15 @@
 //! 150 steps over 4 held-out targets, 60-step episodes), without the weight files. Regenerate
 //! it with `cargo test --release --test report -- --ignored regenerate_fixture`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use mtnav::report::stats::{format_p, inc_beta, mean_ci, paired_t_test, t_quantile};
 use mtnav::report::{self, ReportError, ReportOptions, load_run};
 
-const FIXTURE: &str = "tests/fixtures/report-runs";
+mod common;
+use common::TestDir;
 
-fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mtnav-test-report-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+const FIXTURE: &str = "tests/fixtures/report-runs";
 
 fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
@@ -138,7 +134,7 @@ fn t_distribution_and_ci_match_hand_values() {
 
 #[test]
 fn report_over_the_fixture_writes_both_tables_and_all_figures() {
-    let out = tmp_dir("full");
+    let out = TestDir::new("full");
     let r = report::write(&options(Path::new(FIXTURE), &out)).unwrap();
     assert!(r.skipped.is_empty(), "skipped: {:?}", r.skipped);
     assert!(r.notes.is_empty(), "notes: {:?}", r.notes);
@@ -192,7 +188,7 @@ fn report_over_the_fixture_writes_both_tables_and_all_figures() {
     );
     assert!(md.contains(&row), "{row}\n{md}");
     // SVG works too.
-    let out_svg = tmp_dir("svg");
+    let out_svg = TestDir::new("svg");
     let mut o = options(Path::new(FIXTURE), &out_svg);
     o.format = "svg".into();
     o.quick = true;
@@ -205,7 +201,7 @@ fn report_over_the_fixture_writes_both_tables_and_all_figures() {
 
 #[test]
 fn incomplete_and_bad_runs_are_skipped_with_a_note() {
-    let dir = tmp_dir("incomplete");
+    let dir = TestDir::new("incomplete");
     let runs = dir.join("runs");
     copy_dir(Path::new(FIXTURE), &runs);
     // A run that has not evaluated yet (killed before its first evaluation).
@@ -263,7 +259,7 @@ fn incomplete_and_bad_runs_are_skipped_with_a_note() {
 
 #[test]
 fn bad_csv_is_a_one_line_error_naming_the_file() {
-    let dir = tmp_dir("badcsv");
+    let dir = TestDir::new("badcsv");
     let run = dir.join("run");
     copy_dir(&Path::new(FIXTURE).join("dense-dual-seed0"), &run);
     let p = run.join("eval_targets.csv");
@@ -309,7 +305,7 @@ fn regenerate_fixture() {
     use mtnav::env::Tracking;
     use mtnav::train::{RewardKind, TrainConfig, train_run};
     let configs = std::fs::canonicalize("configs").unwrap();
-    let work = tmp_dir("fixture");
+    let work = TestDir::new("fixture");
     let env_toml = format!(
         "anatomy = \"{0}/anatomy/kcl-mt.toml\"\nguidewire = \"{0}/devices/guidewire.toml\"\n\
          catheter = \"{0}/devices/catheter.toml\"\nsim = \"{0}/sim.toml\"\nmax_steps = 60\n",
@@ -370,7 +366,7 @@ fn regenerate_fixture() {
 fn the_safety_table_gives_tip_and_wall_forces_per_configuration() {
     // The fixture predates the force columns: its runs say "not recorded". One copied run gets
     // the columns (as `mtnav train` now writes them) with known values per episode.
-    let runs = tmp_dir("forces-runs");
+    let runs = TestDir::new("forces-runs");
     copy_dir(Path::new(FIXTURE), &runs);
     let p = runs.join("shaped-dual-seed0/eval_targets.csv");
     let text = std::fs::read_to_string(&p).unwrap();
@@ -391,7 +387,7 @@ fn the_safety_table_gives_tip_and_wall_forces_per_configuration() {
     let ks: Vec<f64> = (0..run.best_episodes.len()).map(|k| k as f64).collect();
     let n = ks.len() as f64;
     let last = ks.last().copied().unwrap();
-    let dir = tmp_dir("forces-out");
+    let dir = TestDir::new("forces-out");
     report::write(&options(&runs, &dir)).unwrap();
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(
@@ -416,7 +412,7 @@ fn the_safety_table_gives_tip_and_wall_forces_per_configuration() {
 fn a_run_kept_without_its_checkpoint_takes_its_progress_from_train_csv() {
     // The small files of a finished run (as committed under docs/) have no checkpoint.json:
     // the trained steps and wall time are those of train.csv's last row, not "unknown".
-    let runs = tmp_dir("no-checkpoint");
+    let runs = TestDir::new("no-checkpoint");
     copy_dir(Path::new(FIXTURE), &runs);
     let run = runs.join("dense-dual-seed0");
     let with = load_run(&run).unwrap();
@@ -432,7 +428,6 @@ fn a_run_kept_without_its_checkpoint_takes_its_progress_from_train_csv() {
     // Neither file: unknown, as before.
     std::fs::remove_file(run.join("train.csv")).unwrap();
     assert_eq!(load_run(&run).unwrap().trained_steps, None);
-    let _ = std::fs::remove_dir_all(&runs);
 }
 
 /// "Where the failed episodes end": per configuration the failed episodes of the best
@@ -442,7 +437,7 @@ fn a_run_kept_without_its_checkpoint_takes_its_progress_from_train_csv() {
 #[test]
 fn the_failed_episodes_are_counted_by_the_branch_where_the_guidewire_ended() {
     use mtnav::report::endpoints::{self, BranchNamer, FailureEnds};
-    let out = tmp_dir("ends");
+    let out = TestDir::new("ends");
     report::write(&options(Path::new(FIXTURE), &out)).unwrap();
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("## Where the failed episodes end"), "{md}");
@@ -460,7 +455,7 @@ fn the_failed_episodes_are_counted_by_the_branch_where_the_guidewire_ended() {
     let anatomy = mtnav::anatomy::Anatomy::load(Path::new("configs/anatomy/kcl-mt.toml")).unwrap();
     let b = &anatomy.branches[3];
     let p = b.points[b.points.len().min(30) - 1];
-    let dir = tmp_dir("ends-known");
+    let dir = TestDir::new("ends-known");
     let file = dir.join("eval-000000100.csv");
     let start = anatomy.branches[0].points[0];
     let row = |ep: u32, t: &str, ok: u8, s: f64, x: &mtnav::anatomy::Vec3| {

@@ -9,6 +9,9 @@ use mtnav::rl::{
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 
+mod common;
+use common::TestDir;
+
 fn small_lstm_cfg() -> SacConfig {
     SacConfig {
         total_steps: 600,
@@ -116,7 +119,7 @@ fn embedder_is_updated_only_through_q1() {
 
 #[test]
 fn policy_and_checkpoint_round_trip() {
-    let dir = std::env::temp_dir().join(format!("mtnav-sac-io-{}", std::process::id()));
+    let dir = TestDir::new("sac-io");
     let cfg = small_lstm_cfg();
     let rp = filled_replay(true);
     let mut agent = Sac::new(&cfg, 2, 1);
@@ -194,7 +197,6 @@ fn policy_and_checkpoint_round_trip() {
     );
     let err = other.load_checkpoint(&cpath, 0).expect_err("mismatch");
     assert!(err.to_string().contains("ckpt.json"), "{err}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -278,7 +280,7 @@ fn behaviour_cloning_pulls_the_policy_to_the_demonstrated_actions() {
 /// checkpoint without them starts the average at the online networks.
 #[test]
 fn polyak_averaged_policy_lags_the_online_one_and_is_checkpointed() {
-    let dir = std::env::temp_dir().join(format!("mtnav-sac-ema-{}", std::process::id()));
+    let dir = TestDir::new("sac-ema");
     let rp = filled_replay(true);
     let mut rng = StdRng::seed_from_u64(5);
     let mut batch = SeqBatch::new();
@@ -335,7 +337,6 @@ fn polyak_averaged_policy_lags_the_online_one_and_is_checkpointed() {
             .expect("load")
     );
     assert_eq!(avg(&from_plain), (flat(&off.embedder), flat(&off.policy)));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// `alpha_max` caps the entropy temperature: with a target entropy far above the policy's,

@@ -5,8 +5,9 @@
 //! without models are a clear error; the shipped config loads.
 
 mod common;
+use common::TestDir;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use mtnav::anatomy::Split;
 use mtnav::env::{ACT_DIM, MtEnv, Reward, RewardContext, TargetRef, Tracking};
@@ -16,13 +17,6 @@ use mtnav::train::{
     Acting, Event, RewardKind, SHAPING_ALPHA, TrainConfig, TrainError, evaluate_heldout,
     evaluate_set_acting, make_reward, make_reward_with, train_run,
 };
-
-fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mtnav-test-train-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 /// An env config like the shipped one (absolute paths) with a 60-step timeout, and a tiny
 /// training config next to it.
@@ -51,7 +45,7 @@ fn csv_rows(p: &Path) -> Vec<Vec<String>> {
 
 #[test]
 fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
-    let dir = tmp_dir("run");
+    let dir = TestDir::new("run");
     let run = dir.join("run");
     let mut cfg = tiny_config(&dir, 1, 400);
     let mut evals = 0;
@@ -248,12 +242,11 @@ fn short_run_writes_the_run_dir_stops_resumes_and_evaluates() {
         .collect();
     assert_eq!(kept, want);
     PolicyModel::load(&run.join("evals").join(&want[0])).unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn single_thread_runs_are_reproducible() {
-    let dir = tmp_dir("repro");
+    let dir = TestDir::new("repro");
     let cfg = tiny_config(&dir, 0, 150);
     let cols = |run: &Path| -> Vec<Vec<String>> {
         // Drop the timing columns (steps_per_s, wall_s).
@@ -267,7 +260,6 @@ fn single_thread_runs_are_reproducible() {
     let (a, b) = (cols(&dir.join("a")), cols(&dir.join("b")));
     assert!(!a.is_empty());
     assert_eq!(a, b);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 fn kcl_env() -> MtEnv {
@@ -433,7 +425,7 @@ fn expert_replay_holds_the_scripted_expert_and_is_thread_independent() {
     use mtnav::rl::SeqBatch;
     use mtnav::train::{ExpertConfig, expert_replay};
     use rand::SeedableRng;
-    let dir = tmp_dir("expert");
+    let dir = TestDir::new("expert");
     let cfg = tiny_config(&dir, 0, 150);
     let env = MtEnv::load(&cfg.env).unwrap();
     let xc = ExpertConfig {
@@ -457,12 +449,11 @@ fn expert_replay_holds_the_scripted_expert_and_is_thread_independent() {
         (b.obs, b.act, b.rew)
     };
     assert_eq!(sample(&r1), sample(&r2), "same replay on 1 and 2 threads");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn run_with_expert_replay_and_behaviour_cloning_completes() {
-    let dir = tmp_dir("expert-run");
+    let dir = TestDir::new("expert-run");
     let mut cfg = tiny_config(&dir, 0, 150);
     cfg.expert.episodes = 2;
     cfg.sac.bc_weight = 0.4;
@@ -478,12 +469,11 @@ fn run_with_expert_replay_and_behaviour_cloning_completes() {
     assert!(json.contains("\"transitions\": 120"), "{json}");
     let resolved = std::fs::read_to_string(dir.join("run/config.toml")).unwrap();
     assert!(resolved.contains("[expert]") && resolved.contains("bc_weight = 0.4"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn appending_to_a_csv_of_another_column_layout_is_a_clear_error() {
-    let dir = tmp_dir("header");
+    let dir = TestDir::new("header");
     std::fs::write(dir.join("train.csv"), "step,episode,old_layout\n1,1,0\n").unwrap();
     let err = match rundir::Logs::open(&dir) {
         Ok(_) => panic!("opened a train.csv of another layout"),
@@ -493,7 +483,6 @@ fn appending_to_a_csv_of_another_column_layout_is_a_clear_error() {
         err.contains("train.csv") && err.contains("start a new run directory"),
         "{err}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A fractional update-to-data ratio (stEVE's 1/20) does the expected number of updates:
@@ -501,7 +490,7 @@ fn appending_to_a_csv_of_another_column_layout_is_a_clear_error() {
 /// heat-up steps.
 #[test]
 fn fractional_update_to_data_gives_the_expected_update_count() {
-    let dir = tmp_dir("utd");
+    let dir = TestDir::new("utd");
     let mut cfg = tiny_config(&dir, 0, 600);
     cfg.sac.update_to_data = 0.05;
     let rep = train_run(&cfg, &dir.join("run"), false, &mut |_| {}).unwrap();

@@ -6,6 +6,7 @@
 //! anatomy column on resume. Runs are tiny (60-step episodes, a few hundred steps).
 
 mod common;
+use common::TestDir;
 
 use std::path::{Path, PathBuf};
 
@@ -14,13 +15,6 @@ use mtnav::env::draw_target;
 use mtnav::train::anatomies::{AnatomiesConfig, draw_anatomy, parse_item};
 use mtnav::train::rundir;
 use mtnav::train::{Event, TrainConfig, TrainError, train_run};
-
-fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mtnav-test-anat-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 /// A 60-step env config (absolute paths) and a tiny training config with `extra` appended.
 fn tiny_config(dir: &Path, total: u64, extra: &str) -> PathBuf {
@@ -99,7 +93,7 @@ fn bad_specs_are_one_line_errors_naming_the_field() {
     assert!(set(&["I:0-4"], &["bovine:5-9"]).check().unwrap().is_empty());
 
     // Through the config file: the error names the file and the field.
-    let dir = tmp_dir("badspec");
+    let dir = TestDir::new("badspec");
     let p = tiny_config(&dir, 400, "[anatomies]\ntrain = [\"env\", \"I+IV:0\"]\n");
     let e = TrainConfig::load(&p).unwrap_err().to_string();
     assert!(
@@ -123,7 +117,6 @@ fn bad_specs_are_one_line_errors_naming_the_field() {
         "{err}"
     );
     assert!(!dir.join("run").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -170,7 +163,7 @@ fn anatomy_files(run: &Path) -> Vec<(PathBuf, std::time::SystemTime, String)> {
 
 #[test]
 fn a_run_over_anatomy_sets_draws_evaluates_per_anatomy_resumes_and_reports() {
-    let dir = tmp_dir("run");
+    let dir = TestDir::new("run");
     let extra = "[anatomies]\ntrain = [\"env\", \"I+bovine:0\"]\nheldout = [\"II+III:100\"]\n\
                  [expert]\nepisodes = 4\n";
     let p = tiny_config(&dir, 600, extra);
@@ -305,12 +298,11 @@ fn a_run_over_anatomy_sets_draws_evaluates_per_anatomy_resumes_and_reports() {
             && !out.join("fig3c-dual.svg").exists(),
         "{md}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_held_out_anatomy_that_is_also_trained_on_is_an_error_before_training() {
-    let dir = tmp_dir("overlap");
+    let dir = TestDir::new("overlap");
     let kcl = std::fs::canonicalize("configs/anatomy/kcl-mt.toml").unwrap();
     let extra = format!(
         "[anatomies]\ntrain = [\"env\"]\nheldout = [\"{}\"]\n",
@@ -327,12 +319,11 @@ fn a_held_out_anatomy_that_is_also_trained_on_is_an_error_before_training() {
         "{e}"
     );
     assert!(!run.join("train.csv").exists(), "no training started");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn csvs_of_older_runs_get_the_anatomy_column_on_resume() {
-    let dir = tmp_dir("migrate");
+    let dir = TestDir::new("migrate");
     let old = |h: &str| {
         let c: Vec<&str> = h.split(',').filter(|c| *c != "anatomy").collect();
         c.join(",")
@@ -385,12 +376,11 @@ fn csvs_of_older_runs_get_the_anatomy_column_on_resume() {
     );
     // Now the logs open for appending.
     rundir::Logs::open(&dir).unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_threaded_shaped_run_over_a_set_uses_the_irl_networks_as_is_and_says_so() {
-    let dir = tmp_dir("threaded");
+    let dir = TestDir::new("threaded");
     let models = std::fs::canonicalize("models").unwrap();
     let extra = format!(
         "reward = \"shaped\"\nirl_models = \"{}\"\n[anatomies]\ntrain = [\"env\", \"bovine:1\"]\n",
@@ -430,7 +420,6 @@ fn a_threaded_shaped_run_over_a_set_uses_the_irl_networks_as_is_and_says_so() {
     let ev = rows(&run.join("eval_targets.csv"));
     let first: Vec<&str> = ev[..2].iter().map(|r| r["anatomy"].as_str()).collect();
     assert_eq!(first, ["kcl-mt", "gen-bovine-s1"]);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `mtnav eval --anatomies`: per arch type and per side as well as per anatomy and per type,

@@ -4,6 +4,7 @@
 //! was never stopped (same CSV rows, bit-identical final weights).
 
 mod common;
+use common::TestDir;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -11,13 +12,6 @@ use std::time::{Duration, Instant};
 
 fn mtnav() -> Command {
     Command::new(env!("CARGO_BIN_EXE_mtnav"))
-}
-
-fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("mtnav-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 /// A tiny run on kcl-mt (60-step episodes, small LSTM SAC, 2 expert episodes with behaviour
@@ -69,7 +63,7 @@ fn tensors(path: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn kill_and_resume_gives_the_same_updates_as_an_uninterrupted_run() {
-    let dir = tmp_dir("resume-exact");
+    let dir = TestDir::new("resume-exact");
     let cfg = write_config(&dir);
     let (whole, killed) = (dir.join("whole"), dir.join("killed"));
 
@@ -157,12 +151,11 @@ fn kill_and_resume_gives_the_same_updates_as_an_uninterrupted_run() {
             "{f} differs after the resume at step {at}"
         );
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn resume_of_a_run_stopped_before_its_first_checkpoint_starts_it_again() {
-    let dir = tmp_dir("resume-empty");
+    let dir = TestDir::new("resume-empty");
     let cfg_path = write_config(&dir);
     let run = dir.join("run");
     // What a run killed before its first checkpoint leaves: its config and a few log rows.
@@ -188,12 +181,11 @@ fn resume_of_a_run_stopped_before_its_first_checkpoint_starts_it_again() {
     let text = std::fs::read_to_string(run.join("train.csv")).unwrap();
     assert!(!text.contains("garbage"), "the old rows are gone");
     assert!(run.join("checkpoint.json").exists());
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn a_diverging_run_stops_with_an_error_and_writes_no_nan() {
-    let dir = tmp_dir("diverge");
+    let dir = TestDir::new("diverge");
     let cfg_path = write_config(&dir);
     let mut cfg = mtnav::train::TrainConfig::load(&cfg_path).unwrap();
     (cfg.sac.q_lr, cfg.sac.policy_lr, cfg.sac.alpha_lr) = (1e6, 1e6, 1e6);
@@ -210,5 +202,4 @@ fn a_diverging_run_stops_with_an_error_and_writes_no_nan() {
         assert!(!text.contains("inf"), "{f}: {text}");
     }
     assert!(!run.join("final.safetensors").exists());
-    std::fs::remove_dir_all(&dir).ok();
 }

@@ -1,9 +1,51 @@
 //! Helpers shared by several integration tests (`mod common;`); not every test uses all.
 #![allow(dead_code)]
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use mtnav::anatomy::{Anatomy, AnatomyConfig, Branch, Vec3};
+
+/// A scratch directory `mtnav-test-{name}-{pid}` under the system's temp directory, emptied
+/// when made and removed when dropped — unless the test is panicking, so a failing test's
+/// files stay for inspection. Derefs to its path.
+pub struct TestDir(PathBuf);
+
+impl TestDir {
+    /// A fresh, existing, empty directory.
+    pub fn new(name: &str) -> Self {
+        let d = Self::absent(name);
+        std::fs::create_dir_all(&d.0).unwrap();
+        d
+    }
+
+    /// The same path, not created (for commands that must create it themselves).
+    pub fn absent(name: &str) -> Self {
+        let d = std::env::temp_dir().join(format!("mtnav-test-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        TestDir(d)
+    }
+}
+
+impl std::ops::Deref for TestDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for TestDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TestDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
 
 /// Writes `dir/env.toml`: the shipped environment (absolute paths into `configs/`) with a
 /// 60-step timeout, for tiny training runs.
