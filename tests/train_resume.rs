@@ -120,17 +120,15 @@ fn kill_and_resume_gives_the_same_updates_as_an_uninterrupted_run() {
     assert!(stdout.contains(&format!("resumed from {at}")), "{stdout}");
 
     let time_cols = ["steps_per_s", "wall_s", "eval_wall_s"];
-    for f in ["selection.json"] {
-        let strip = |p: &Path| -> serde_json::Value {
-            let mut v: serde_json::Value =
-                serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
-            for k in ["paper", "validation"] {
-                v[k].as_object_mut().map(|o| o.remove("wall_s"));
-            }
-            v
-        };
-        assert_eq!(strip(&whole.join(f)), strip(&killed.join(f)), "{f}");
-    }
+    let strip = |p: &Path| -> serde_json::Value {
+        let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
+        for k in ["paper", "validation"] {
+            v[k].as_object_mut().map(|o| o.remove("wall_s"));
+        }
+        v
+    };
+    let f = "selection.json";
+    assert_eq!(strip(&whole.join(f)), strip(&killed.join(f)), "{f}");
     for csv in ["train.csv", "eval.csv", "eval_targets.csv"] {
         let (a, b) = (
             timeless(&whole.join(csv), &time_cols),

@@ -565,9 +565,9 @@ impl Anatomy {
         for br in &self.branches {
             for (p, r) in br.points.iter().zip(&br.radii) {
                 let q = self.fluoro.project(p);
-                for k in 0..2 {
-                    b.min[k] = b.min[k].min(q[k] - r);
-                    b.max[k] = b.max[k].max(q[k] + r);
+                for (k, qk) in q.iter().enumerate() {
+                    b.min[k] = b.min[k].min(qk - r);
+                    b.max[k] = b.max[k].max(qk + r);
                 }
             }
         }

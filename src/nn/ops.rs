@@ -24,8 +24,7 @@ pub fn mm(dst: MatMut<'_, f32>, accumulate: bool, a: MatRef<'_, f32>, b: MatRef<
 /// Adds the bias column `bias` (`[out, 1]`) to every row of `y` (`[B, out]`).
 pub fn add_row_bias(y: &mut Mat<f32>, bias: &Mat<f32>) {
     let b = bias.col_as_slice(0);
-    for j in 0..y.ncols() {
-        let bj = b[j];
+    for (j, &bj) in b.iter().enumerate().take(y.ncols()) {
         let c = y.col_as_slice_mut(j);
         super::fastmath::dispatch(|| c.iter_mut().for_each(|v| *v += bj));
     }

@@ -85,16 +85,12 @@ pub fn run(mut app: App) -> anyhow::Result<App> {
     loop {
         terminal.draw(|f| ui(f, &app))?;
         let timeout = next_tick.saturating_duration_since(Instant::now());
-        if event::poll(timeout)? {
-            match event::read()? {
-                Event::Key(key) => {
-                    if app.on_key(key)? == Command::Quit {
-                        break;
-                    }
-                }
-                Event::Resize(_, _) => {}
-                _ => {}
-            }
+        // A resize needs nothing but the next draw; other events are ignored.
+        if event::poll(timeout)?
+            && let Event::Key(key) = event::read()?
+            && app.on_key(key)? == Command::Quit
+        {
+            break;
         }
         if Instant::now() >= next_tick {
             app.tick()?;

@@ -322,13 +322,14 @@ pub fn selected_index(evals: &[EvalPoint]) -> Option<usize> {
     })
 }
 
+/// What an evaluation is ranked by: success rate (%), procedure time (s; none without a
+/// success) and mean return.
+type Rank = (f64, Option<f64>, f64);
+
 /// The first evaluation with the highest (success rate, −procedure time, return) of `key`.
-fn best_by(
-    evals: &[EvalPoint],
-    key: impl Fn(&EvalPoint) -> Option<(f64, Option<f64>, f64)>,
-) -> Option<usize> {
+fn best_by(evals: &[EvalPoint], key: impl Fn(&EvalPoint) -> Option<Rank>) -> Option<usize> {
     let pt = |p: Option<f64>| p.unwrap_or(f64::INFINITY);
-    let mut best: Option<(usize, (f64, Option<f64>, f64))> = None;
+    let mut best: Option<(usize, Rank)> = None;
     for (i, e) in evals.iter().enumerate() {
         let Some(k) = key(e) else { continue };
         let better = match &best {

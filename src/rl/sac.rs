@@ -459,6 +459,7 @@ impl Sac {
     }
 
     /// One full SAC update (critics, policy, α, targets) on `batch`.
+    #[allow(clippy::needless_range_loop)] // per-row arrays (weights, log π, min Q) in parallel
     pub fn update(&mut self, batch: &SeqBatch) -> Losses {
         let b = batch.batch;
         let n = b * batch.seq_len;

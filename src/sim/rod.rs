@@ -987,7 +987,7 @@ impl Rod {
                 // Only a descent direction may be taken (the energy test below allows a
                 // rounding-size increase).
                 let slope: f64 = ws.g.iter().zip(&ws.step).map(|(g, d)| g * d).sum();
-                if !(slope < 0.0) {
+                if slope.is_nan() || slope >= 0.0 {
                     lambda *= 10.0;
                     continue;
                 }

@@ -94,7 +94,7 @@ pub fn rest_binormal(node: &TwistNode, phi: [f64; 2]) -> (Vec3, [Vec3; 2]) {
     let q = k.norm();
     let l = node.voronoi;
     let angle = l * q;
-    if !(angle > 0.0) {
+    if angle.is_nan() || angle <= 0.0 {
         return (Vec3::zeros(), [Vec3::zeros(); 2]);
     }
     let tn = (0.5 * angle).tan();
@@ -224,6 +224,7 @@ impl TwistProblem<'_> {
 
     /// The energy (N·mm) the position solve does not hold: twist, friction torque potential
     /// and the external tip torques' work.
+    #[allow(clippy::needless_range_loop)] // device i indexes the stiffness and every node's angle
     pub fn twist_energy(&self, phi: &[[f64; 2]]) -> f64 {
         let mut e = 0.0;
         for i in 0..2 {
@@ -260,6 +261,7 @@ impl TwistProblem<'_> {
     /// Gradient (N·mm per rad) and Gauss–Newton matrix over the unknowns: 2(j − 1) + i for
     /// device i at node j ≥ 1; an absent device's unknown has the identity row and no force.
     /// Returns the energy at `phi` (as [`Self::energy`]).
+    #[allow(clippy::needless_range_loop)] // device i indexes the stiffness and every node's angle
     fn assemble(&self, phi: &[[f64; 2]], ws: &mut TwistWorkspace) -> f64 {
         let mut e = self.twist_energy(phi);
         let n = self.nodes.len();
@@ -461,6 +463,7 @@ impl TwistProblem<'_> {
     /// response to a unit torque on the tip), S = Vᵀ H_φφ V = cᵀ v and, per node of the
     /// simulator (the insertion is node 1), y = w D v. No modes if H_φφ is not positive
     /// definite.
+    #[allow(clippy::needless_range_loop)] // mode m indexes its column, activity and stiffness
     pub fn soft_modes(&self, phi: &[[f64; 2]], ws: &mut TwistWorkspace, out: &mut SoftModes) {
         let n = self.nodes.len();
         out.active = [false; 2];
@@ -503,7 +506,8 @@ impl TwistProblem<'_> {
             }
         }
         for m in 0..2 {
-            if !out.active[m] || !(out.stiffness[m][m] > 0.0) {
+            let s = out.stiffness[m][m];
+            if !out.active[m] || s.is_nan() || s <= 0.0 {
                 out.active[m] = false;
                 continue;
             }
