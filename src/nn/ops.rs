@@ -24,7 +24,7 @@ pub fn mm(dst: MatMut<'_, f32>, accumulate: bool, a: MatRef<'_, f32>, b: MatRef<
 /// Adds the bias column `bias` (`[out, 1]`) to every row of `y` (`[B, out]`).
 pub fn add_row_bias(y: &mut Mat<f32>, bias: &Mat<f32>) {
     let b = bias.col_as_slice(0);
-    for (j, &bj) in b.iter().enumerate().take(y.ncols()) {
+    for (j, &bj) in b[..y.ncols()].iter().enumerate() {
         let c = y.col_as_slice_mut(j);
         super::fastmath::dispatch(|| c.iter_mut().for_each(|v| *v += bj));
     }
