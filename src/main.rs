@@ -203,7 +203,8 @@ enum Command {
     /// The training grid (configuration x seed) runs as independent, resumable tasks: on this
     /// machine (`--executor local`, `--jobs` at once) or as a Slurm job array with a dependent
     /// report job (`--executor slurm`; scripts in DIR/slurm/, follow with `--status DIR`).
-    /// Wall time on the shipped defaults: ~1.3 h per 500k-step run on 2 cores, so 5-6 h per
+    /// Wall time on the shipped defaults (250k steps per run): ~65-80 min per run alone on 2
+    /// cores, 1.2-2.3 h with a second run beside it (docs/results/campaign), so ~4-5 h per
     /// seed on one 2-core machine. `--quick` finishes in minutes (tiny step counts and small
     /// networks; a first look, not results).
     Pipeline {
