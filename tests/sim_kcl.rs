@@ -206,14 +206,15 @@ fn substeps_along_a_navigation_reach_the_force_tolerance() {
 /// open loop with a 10× tighter force tolerance, move the wire tip along the same path (within
 /// 1 mm at every step).
 ///
-/// Fails (issue 13 item 3 open). With the contact configuration shipped since 2026-12-21
+/// Fails (issue 13 item 3 open). With the shipped configuration, measured 2026-12-25
 /// (`cargo run --release --example replay_tolerance -- lica 0`): the 1e-4 N replay leaves the
-/// 1e-3 N path by > 1 mm at step 11 and by 61 mm at step 83 of 134, while 1e-4, 1e-5 and
-/// 1e-6 N agree within 1 mm to steps 60 / 79 and a tight solve with the translations scaled
-/// by 1 - 1e-9 stays within 0.084 mm throughout — the 1e-3 N tolerance is loose along the
-/// soft modes (the wider contact onset is softer), not the navigation chaotic here; with
-/// `step_tolerance_mm = 0.01` (25.0 instead of 18.9 iterations per substep) the paths first
-/// part by > 1 mm at step 72 (7.2 mm at most). Before (1.5 mm nodes, the previous contact
+/// 1e-3 N path by > 1 mm at step 11 and by 59 mm at most over 130 steps; 1e-4 against 1e-5 N
+/// part by > 1 mm from step 36 (26 mm), 1e-5 against 1e-6 N from step 84 (60 mm), while a
+/// tight solve with the translations scaled by 1 - 1e-9 stays within 0.25 mm throughout —
+/// a force tolerance alone is loose along the soft modes, not the navigation chaotic here.
+/// With the position test as well (`step_tolerance_mm = 0.001`, `force_tolerance_n = 1e-4`;
+/// 38.1 instead of 16.7 iterations per substep, about half the speed, 99.38 % converged) the
+/// 1e-5 N replay stays within 0.56 mm (README, "Simulator speed"). Before (1.5 mm nodes, the previous contact
 /// configuration): the 1e-4 N replay left the 1e-3 N path by
 /// 1.4-2.2 mm at steps 41 and 51 (where 1e-4, 1e-5 and 1e-6 N agree within 0.07 mm: the
 /// default tolerance is loose along soft modes; 1e-4 and 1e-5 N first part by > 1 mm at
@@ -221,7 +222,7 @@ fn substeps_along_a_navigation_reach_the_force_tolerance() {
 /// solve (1e-6 N and a 1e-3 mm Newton step) the same actions with every translation speed
 /// scaled by 1 - 1e-9 jump apart at step 95 (< 0.01 mm before, > 0.1 mm at it) and by 25 mm
 /// later, so no tolerance gives 1 mm over this whole navigation.
-#[ignore = "fails (issue 13 item 3): 1e-3 vs 1e-4 N part by > 1 mm at step 11 and by 61 mm at step 83 (the 1e-3 N tolerance is loose along soft modes); see the doc comment"]
+#[ignore = "fails (issue 13 item 3): 1e-3 vs 1e-4 N part by > 1 mm at step 11 and by 59 mm at most (the 1e-3 N tolerance is loose along soft modes); see the doc comment"]
 #[test]
 fn a_navigation_replayed_at_a_tighter_tolerance_follows_the_same_tip_path() {
     let (a, mut sim) = kcl();
