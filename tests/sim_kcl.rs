@@ -214,8 +214,8 @@ fn substeps_along_a_navigation_reach_the_force_tolerance() {
 /// a force tolerance alone is loose along the soft modes, not the navigation chaotic here.
 /// With the position test as well (`step_tolerance_mm = 0.001`, `force_tolerance_n = 1e-4`;
 /// 38.1 instead of 16.7 iterations per substep, about half the speed, 99.38 % converged) the
-/// 1e-5 N replay stays within 0.56 mm (README, "Simulator speed"). Before (1.5 mm nodes, the previous contact
-/// configuration): the 1e-4 N replay left the 1e-3 N path by
+/// 1e-5 N replay stays within 0.56 mm (README, "Simulator speed"). Before (1.5 mm nodes, the
+/// previous contact configuration): the 1e-4 N replay left the 1e-3 N path by
 /// 1.4-2.2 mm at steps 41 and 51 (where 1e-4, 1e-5 and 1e-6 N agree within 0.07 mm: the
 /// default tolerance is loose along soft modes; 1e-4 and 1e-5 N first part by > 1 mm at
 /// step 54) and by 30 mm after step 114. The late part is not a tolerance effect: at a tight
